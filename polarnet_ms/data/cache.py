@@ -1,0 +1,108 @@
+"""Preprocessed PolarNet data: one pass over a keystep dataset, reused by every training run.
+
+Layout of a cache directory (default ``<dataset>/polarnet_cache/pc-<config key>/``):
+  ep_000000.npz ...     one per episode, written atomically (tmp + os.replace); present = done, so an
+                        interrupted build resumes where it stopped
+      fts     (sum_k N_k, C) float32  voxelised features of every keystep (before 2048-point sampling)
+      offsets (K + 1,) int64          keystep k is fts[offsets[k]:offsets[k+1]]
+      centers (K, 3) float32 m, radii (K,) float32 m
+      states  (K, 8) float32          [tcp xyz m, quat xyzw, open] at each keystep
+      info    json string             task, variation, seed, instructions
+  meta.json             written last: version, task, episode count, point-cloud config
+  text-<encoder>.pt     {instruction string: (L, D) float32 token features}, one entry per unique string
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+import json
+import os
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from .episode import Episode
+from .pointcloud import PointCloudConfig, process_keystep
+
+CACHE_VERSION = 1
+
+
+class CacheError(Exception):
+    """A cache that cannot be used (missing, wrong version, other config); the message is one line."""
+
+
+def _atomic(path: Path, write) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        write(f)
+    os.replace(tmp, path)
+
+
+def cache_dir_for(dataset_dir: str | Path, cfg: PointCloudConfig, cache_root: str | Path | None = None) -> Path:
+    dataset_dir = Path(dataset_dir)
+    root = Path(cache_root) / dataset_dir.name if cache_root else dataset_dir / "polarnet_cache"
+    return root / f"pc-{cfg.key()}"
+
+
+def build_cache(episodes: Sequence[Episode], task: str, out: str | Path, cfg: PointCloudConfig) -> Path:
+    """Preprocess every episode (skipping those already written) and write meta.json."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for i in tqdm(range(len(episodes)), desc=f"point clouds {task}", unit="ep"):
+        path = out / f"ep_{i:06d}.npz"
+        if path.exists():
+            continue
+        ep = episodes[i]
+        clouds = [process_keystep(k, task, cfg) for k in ep.keysteps]
+        arrays = dict(
+            fts=np.concatenate([c.fts for c in clouds]),
+            offsets=np.cumsum([0] + [len(c.fts) for c in clouds]).astype(np.int64),
+            centers=np.stack([c.center for c in clouds]).astype(np.float32),
+            radii=np.array([c.radius for c in clouds], dtype=np.float32),
+            states=np.array([[*k.tcp_pose, k.gripper_open] for k in ep.keysteps], dtype=np.float32),
+            info=np.array(json.dumps({"task": ep.task, "variation": ep.variation, "seed": ep.seed,
+                                      "instructions": list(ep.instructions)})))
+        _atomic(path, lambda f: np.savez(f, **arrays))
+    meta = {"version": CACHE_VERSION, "task": task, "num_episodes": len(episodes), "pointcloud": asdict(cfg)}
+    _atomic(out / "meta.json", lambda f: f.write(json.dumps(meta, indent=1).encode()))
+    return out
+
+
+def read_meta(out: str | Path) -> dict:
+    path = Path(out) / "meta.json"
+    try:
+        meta = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise CacheError(f"no point-cloud cache at {out} (meta.json missing)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise CacheError(f"corrupt cache metadata {path}") from None
+    if meta.get("version") != CACHE_VERSION:
+        raise CacheError(f"cache {out} has version {meta.get('version')}, expected {CACHE_VERSION}; delete it to rebuild")
+    return meta
+
+
+def load_episode(out: str | Path, i: int) -> dict:
+    """-> dict of the arrays of ep_<i>.npz, ``info`` decoded."""
+    path = Path(out) / f"ep_{i:06d}.npz"
+    try:
+        with np.load(path) as z:
+            d = {k: z[k] for k in z.files}
+    except (OSError, ValueError, KeyError) as e:
+        raise CacheError(f"cannot read {path}: {e}") from None
+    d["info"] = json.loads(str(d["info"]))
+    return d
+
+
+def text_cache(out: str | Path, encoder, strings: list[str]) -> dict[str, torch.Tensor]:
+    """{string: (L, D)} for ``strings``, encoding only the ones not yet in text-<encoder>.pt."""
+    path = Path(out) / f"text-{encoder.name}.pt"
+    table = torch.load(path) if path.exists() else {}
+    missing = sorted(set(strings) - set(table))
+    for s in tqdm(missing, desc="instructions", unit="str", disable=not missing):
+        table[s] = encoder.one(s)
+    if missing:
+        _atomic(path, lambda f: torch.save(table, f))
+    return table

@@ -1,0 +1,39 @@
+"""Action heads (reference §2.5).
+
+Position: a heatmap over the N_0 input points plus per-point offsets, in the normalised frame, then
+un-normalised to world metres. Rotation and open state: from the max-pooled pre-decoder fused features.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+
+class PositionHead(nn.Module):
+    def __init__(self, width: int, temperature: float = 0.1, dropout: float = 0.0):
+        super().__init__()
+        self.temperature = temperature
+        self.out = nn.Sequential(nn.Dropout(dropout), nn.Linear(width, 4))  # 1x1 Conv1d
+
+    def forward(self, f0, p0, center, radius):
+        # f0 (B, N, w) decoder features, p0 (B, N, 3) normalised points, center (B, 3) m, radius (B,) m
+        # -> position (B, 3) world metres, heatmap (B, N)
+        x = self.out(f0)                                                    # (B, N, 4)
+        heat = F.softmax(x[..., 0] / self.temperature, dim=-1)              # (B, N)
+        target = p0 + x[..., 1:]                                            # (B, N, 3) normalised
+        pos_n = (heat.unsqueeze(-1) * target).sum(1)                        # (B, 3) normalised
+        return pos_n * radius.unsqueeze(-1) + center, heat
+
+
+class RotationOpenHead(nn.Module):
+    def __init__(self, c_in: int, dropout: float = 0.0):
+        super().__init__()
+        self.mlp = nn.Sequential(nn.Linear(c_in, c_in // 2), nn.LeakyReLU(0.02), nn.Dropout(dropout),
+                                 nn.Linear(c_in // 2, 5))
+
+    def forward(self, fused):
+        # fused (B, M, 24w) -> quaternion (B, 4) xyzw unit norm, open logit (B,)
+        out = self.mlp(fused.amax(dim=1))                                   # (B, 5)
+        return F.normalize(out[:, :4], dim=-1), out[:, 4]

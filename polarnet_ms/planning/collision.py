@@ -1,0 +1,185 @@
+"""Collision world for planning, read from the live SAPIEN scene and checked with coal.
+
+A :class:`CollisionWorld` is a snapshot taken just before a move: every non-robot collision shape
+at its current pose (actors, articulation links such as drawers at their current joint values),
+the robot's own shapes placed by forward kinematics for any candidate configuration, and objects
+held in the gripper, which move with the hand. No hand-kept obstacle lists.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from itertools import combinations
+from pathlib import Path
+
+import coal
+import numpy as np
+import sapien
+import sapien.physx as physx
+
+from .kinematics import PandaKinematics
+
+# PhysX capsules and cylinders lie along their local x axis; coal's along z.
+_X_FROM_Z = sapien.Pose(q=[np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])
+_geometry_cache: dict[int, tuple[object, object]] = {}  # id(shape) -> (shape kept alive, coal geometry)
+
+
+def coal_transform(pose: sapien.Pose) -> coal.Transform3s:
+    tf = coal.Transform3s()
+    tf.setTranslation(np.asarray(pose.p, dtype=np.float64))
+    tf.setRotation(np.asarray(pose.to_transformation_matrix()[:3, :3], dtype=np.float64))
+    return tf
+
+
+def _mesh(vertices: np.ndarray, triangles: np.ndarray, convex: bool):
+    model = coal.BVHModelOBBRSS()
+    model.beginModel(len(triangles), len(vertices))
+    model.addVertices(np.asarray(vertices, dtype=np.float64))
+    model.addTriangles(np.asarray(triangles, dtype=np.int64))
+    model.endModel()
+    if not convex:
+        return model
+    model.buildConvexRepresentation(False)
+    return model.convex
+
+
+def coal_geometry(shape) -> tuple[object, sapien.Pose] | None:
+    """coal geometry of a PhysX collision shape and the pose offset to apply; None for planes."""
+    offset = sapien.Pose()
+    if isinstance(shape, (physx.PhysxCollisionShapeCapsule, physx.PhysxCollisionShapeCylinder)):
+        offset = _X_FROM_Z
+    key = id(shape)
+    if key not in _geometry_cache:
+        if isinstance(shape, physx.PhysxCollisionShapeBox):
+            geom = coal.Box(*[float(2 * h) for h in shape.half_size])  # coal takes full lengths
+        elif isinstance(shape, physx.PhysxCollisionShapeSphere):
+            geom = coal.Sphere(float(shape.radius))
+        elif isinstance(shape, physx.PhysxCollisionShapeCapsule):
+            geom = coal.Capsule(float(shape.radius), float(2 * shape.half_length))
+        elif isinstance(shape, physx.PhysxCollisionShapeCylinder):
+            geom = coal.Cylinder(float(shape.radius), float(2 * shape.half_length))
+        elif isinstance(shape, physx.PhysxCollisionShapeConvexMesh):
+            geom = _mesh(shape.vertices * shape.scale, shape.triangles, convex=True)
+        elif isinstance(shape, physx.PhysxCollisionShapeTriangleMesh):
+            geom = _mesh(shape.vertices * shape.scale, shape.triangles, convex=False)
+        else:
+            return None
+        _geometry_cache[key] = (shape, geom)
+    return _geometry_cache[key][1], offset
+
+
+def body_shapes(component) -> list[tuple[object, sapien.Pose]]:
+    """(coal geometry, pose in the body frame) for each collision shape of a rigid component."""
+    out = []
+    for shape in component.get_collision_shapes():
+        found = coal_geometry(shape)
+        if found is not None:
+            geom, offset = found
+            out.append((geom, shape.local_pose * offset))
+    return out
+
+
+def _disabled_pairs(srdf: Path) -> set[frozenset[str]]:
+    root = ET.parse(srdf).getroot()
+    return {frozenset((e.get("link1"), e.get("link2"))) for e in root.iter("disable_collisions")}
+
+
+class CollisionWorld:
+    """Robot-vs-scene and robot self-collision checks for candidate joint configurations."""
+
+    def __init__(self, robot, kin: PandaKinematics, srdf: Path, margin: float = 0.01,
+                 held: list = (), ignored: set | None = None, base_link: str = "panda_link0"):
+        """``held``: components (actors) gripped by the hand, moved with it and not checked against it.
+        ``ignored``: rigid components excluded from the obstacles (e.g. touched at the start)."""
+        self.kin, self.margin = kin, margin
+        links = {link.name: link._objs[0] for link in robot.get_links()}  # name -> PhysX link component
+        robot_components = set(links.values())
+        self._link_index = {name: kin.link_names.index(name) for name in links}
+        # Robot parts: (link name, coal object, shape pose in link frame)
+        self._robot_parts = []
+        for name, link in links.items():
+            for geom, local in body_shapes(link):
+                self._robot_parts.append((name, coal.CollisionObject(geom, coal.Transform3s()), local))
+        hand = kin.link_poses(robot.get_qpos()[0].cpu().numpy())[self._link_index["panda_hand"]]
+        self._held_parts = []
+        for comp in held:
+            rel = hand.inv() * comp.entity.pose
+            for geom, local in body_shapes(comp):
+                self._held_parts.append((coal.CollisionObject(geom, coal.Transform3s()), rel * local))
+        # Scene obstacles at their current poses.
+        skip = robot_components | set(held) | (ignored or set())
+        self.obstacles: list[tuple[coal.CollisionObject, object]] = []
+        for entity in robot.scene.sub_scenes[0].entities:
+            comp = entity.find_component_by_type(physx.PhysxRigidBaseComponent)
+            if comp is None or comp in skip:
+                continue
+            for geom, local in body_shapes(comp):
+                self.obstacles.append((coal.CollisionObject(geom, coal_transform(entity.pose * local)), comp))
+        self._scene_manager = coal.DynamicAABBTreeCollisionManager()
+        for obj, _ in self.obstacles:
+            self._scene_manager.registerObject(obj)
+        self._scene_manager.setup()
+        self._moving = [p for p in self._robot_parts if p[0] != base_link]  # the base rests on the table
+        disabled = _disabled_pairs(srdf)
+        parents = {j.child_link.name: j.parent_link.name for j in robot.get_joints() if j.parent_link is not None}
+        adjacent = {frozenset((c, p)) for c, p in parents.items()}
+        names = sorted({p[0] for p in self._robot_parts})
+        self._self_pairs = [(a, b) for a, b in combinations(names, 2)
+                            if frozenset((a, b)) not in disabled | adjacent]
+        self._request = coal.CollisionRequest()
+        self._request.security_margin = margin
+
+    def _place_robot(self, q: np.ndarray) -> None:
+        poses = self.kin.link_poses(q)
+        for name, obj, local in self._robot_parts:
+            obj.setTransform(coal_transform(poses[self._link_index[name]] * local))
+        hand = poses[self._link_index["panda_hand"]]
+        for obj, rel in self._held_parts:
+            obj.setTransform(coal_transform(hand * rel))
+
+    def _hits_scene(self, obj) -> bool:
+        callback = coal.CollisionCallBackDefault()
+        callback.data.request.security_margin = self.margin
+        self._scene_manager.collide(obj, callback)
+        return callback.data.result.isCollision()
+
+    def in_collision(self, q: np.ndarray) -> bool:
+        """True if the robot (and anything it holds) at ``q`` touches the scene or itself."""
+        self._place_robot(q)
+        for _, obj, _ in self._moving:
+            if self._hits_scene(obj):
+                return True
+        for obj, _ in self._held_parts:
+            if self._hits_scene(obj):
+                return True
+        by_link: dict[str, list] = {}
+        for name, obj, _ in self._robot_parts:
+            by_link.setdefault(name, []).append(obj)
+        request = coal.CollisionRequest()  # self-collision: no margin, links sit close together
+        for a, b in self._self_pairs:
+            for oa in by_link[a]:
+                for ob in by_link[b]:
+                    if coal.collide(oa, ob, request, coal.CollisionResult()):
+                        return True
+        return False
+
+    def touching(self, q: np.ndarray) -> set:
+        """Scene components the robot at ``q`` touches (no margin): RLBench ignores these when planning."""
+        self._place_robot(q)
+        request = coal.CollisionRequest()
+        touched = set()
+        for obstacle, comp in self.obstacles:
+            for _, obj, _ in self._moving:
+                if coal.collide(obj, obstacle, request, coal.CollisionResult()):
+                    touched.add(comp)
+                    break
+        return touched
+
+    def path_free(self, path: np.ndarray, resolution: float = 0.05) -> bool:
+        """Check a joint-space polyline (N, 9), densified so joints move at most ``resolution`` rad."""
+        for a, b in zip(path[:-1], path[1:]):
+            n = max(1, int(np.ceil(np.max(np.abs(b[:7] - a[:7])) / resolution)))
+            for t in np.linspace(0.0, 1.0, n + 1)[1:]:
+                if self.in_collision(a + t * (b - a)):
+                    return False
+        return True

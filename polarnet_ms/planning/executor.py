@@ -1,0 +1,168 @@
+"""Reach a TCP pose in the live env: IK -> collision-checked plan -> toppra timing -> PD tracking.
+
+One :class:`ArmExecutor` per env; used by both the demo generator and the evaluator so that a
+demo and an evaluation step reach a pose the same way. It only calls ``env.step`` (pd_joint_pos
+actions: 7 joint targets + a gripper value normalised to [-1, 1]); callers that record a
+trajectory wrap the env.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import sapien
+
+from .collision import CollisionWorld
+from .kinematics import ARM_DOF, PandaKinematics
+from .planners import cartesian_line, joint_line, rrt_connect, shortcut
+from .timing import time_parameterize
+
+FINGER_RANGE = (-0.01, 0.04)   # pd_joint_pos maps the gripper action [-1, 1] onto this (m per finger)
+HOLD_STEPS = 10                # control steps allowed to settle at the end of a trajectory
+SETTLED_RAD = 0.01
+GRIPPER_STEPS = 12             # control steps for a gripper actuation (fingers move ~0.1 m/s)
+RELEASE_STEPS = 10             # RLBench: 10 extra physics steps after opening so objects drop
+
+
+class PlanningError(RuntimeError):
+    """No path to a requested pose; ``reason`` is one of ik, collision_ik, plan, linear."""
+
+    def __init__(self, reason: str, detail: str = ""):
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason = reason
+
+
+@dataclass
+class MoveReport:
+    planner: str                      # line | rrt | linear | none
+    steps: int                        # control steps executed
+    final_joint_error: float          # rad, max over arm joints
+    tcp_error: float                  # metres, reached TCP vs requested
+    collisions_ignored: bool = False
+    timings_ms: dict = field(default_factory=dict)
+
+
+def gripper_action(open_amount: float) -> float:
+    """Open amount in [0, 1] -> normalised pd_joint_pos gripper value in [-1, 1].
+
+    ``a > 0`` targets ``a * 0.04`` m per finger (RLBench's open amount); ``a == 0`` (close) targets
+    the lower end of the range so the fingers squeeze whatever they hold.
+    """
+    lo, hi = FINGER_RANGE
+    metres = open_amount * hi if open_amount > 0 else lo
+    return float(np.clip(2 * (metres - lo) / (hi - lo) - 1, -1.0, 1.0))
+
+
+class ArmExecutor:
+    def __init__(self, env, rng: np.random.Generator, margin: float = 0.01, velocity_scale: float = 0.5,
+                 lookahead_steps: int = 1):
+        self.env = env
+        self.base = env.unwrapped
+        self.robot = self.base.agent.robot
+        self.kin = PandaKinematics(self.robot)
+        self.srdf = Path(self.base.agent.urdf_path).with_suffix(".srdf")
+        self.rng, self.margin = rng, margin
+        self.velocity_scale, self.lookahead = velocity_scale, lookahead_steps
+        self.gripper_target = 1.0  # open amount last commanded
+        self.dt = 1.0 / self.base.control_freq
+        self.success_seen = False
+
+    # ----- state -----------------------------------------------------------------------------
+    def qpos(self) -> np.ndarray:
+        return self.robot.get_qpos()[0].cpu().numpy().astype(np.float64)
+
+    def held_objects(self) -> list:
+        """Rigid components of the task's graspable actors now held between the fingers."""
+        agent = self.base.agent
+        return [obj._objs[0] for obj in self.base.graspable() if bool(agent.is_grasping(obj)[0])]
+
+    def world(self, ignore_touching: bool = True) -> CollisionWorld:
+        held = self.held_objects()
+        world = CollisionWorld(self.robot, self.kin, self.srdf, self.margin, held=held)
+        if ignore_touching:
+            # RLBench: shapes already in contact with the arm are ignored while planning.
+            touching = world.touching(self.qpos())
+            if touching:
+                world = CollisionWorld(self.robot, self.kin, self.srdf, self.margin, held=held, ignored=touching)
+        return world
+
+    # ----- motion ------------------------------------------------------------------------------
+    def plan(self, target: sapien.Pose, ignore_collisions: bool = False, linear: bool = False):
+        """Return (joint path (N, 9), planner name). Raises PlanningError."""
+        start = self.qpos()
+        world = None if ignore_collisions else self.world()
+        if linear:
+            path = cartesian_line(self.kin, start, target, self.rng)
+            if path is None:
+                raise PlanningError("linear", "no continuous IK along the straight line")
+            if world is not None and not world.path_free(path):
+                raise PlanningError("plan", "the straight line is blocked")
+            return path, "linear"
+        accept = None if world is None else (lambda q: not world.in_collision(q))
+        goal = self.kin.solve(target, start, self.rng, accept=accept)
+        if goal is None:
+            reason = "ik" if self.kin.solve(target, start, self.rng) is None else "collision_ik"
+            raise PlanningError(reason, f"no {'collision-free ' if reason == 'collision_ik' else ''}IK solution")
+        path = joint_line(start, goal)
+        if world is None or world.path_free(path):
+            return path, "line"
+        sample = lambda: self.kin.random_configuration(self.rng, start)  # noqa: E731
+        found = rrt_connect(start, goal, lambda q: not world.in_collision(q), sample, self.rng)
+        if found is None:
+            raise PlanningError("plan", "RRT-Connect found no collision-free path")
+        return shortcut(found, world.path_free, self.rng), "rrt"
+
+    def step(self, arm_q: np.ndarray) -> None:
+        action = np.concatenate([arm_q[:ARM_DOF], [gripper_action(self.gripper_target)]]).astype(np.float32)
+        _, _, terminated, _, info = self.env.step(action)
+        self.success_seen = self.success_seen or bool(np.asarray(info["success"]).any())
+
+    def move_to(self, target: sapien.Pose, ignore_collisions: bool = False, linear: bool = False,
+                stop_on_success: bool = False) -> MoveReport:
+        import time
+
+        t0 = time.perf_counter()
+        path, planner = self.plan(target, ignore_collisions, linear)
+        t1 = time.perf_counter()
+        trajectory = time_parameterize(path[:, :ARM_DOF], self.dt, self.velocity_scale, self.velocity_scale)
+        t2 = time.perf_counter()
+        steps = 0
+        for i in range(len(trajectory)):
+            # command slightly ahead: pd_joint_pos lags ~0.1 s * velocity behind its target
+            self.step(trajectory[min(i + self.lookahead, len(trajectory) - 1)])
+            steps += 1
+            if stop_on_success and self.success_seen:
+                break
+        goal = trajectory[-1]
+        for _ in range(HOLD_STEPS):
+            if np.max(np.abs(self.qpos()[:ARM_DOF] - goal)) < SETTLED_RAD or (stop_on_success and self.success_seen):
+                break
+            self.step(goal)
+            steps += 1
+        t3 = time.perf_counter()
+        reached = self.kin.tcp_pose(self.qpos())
+        return MoveReport(planner, steps, float(np.max(np.abs(self.qpos()[:ARM_DOF] - goal))),
+                          float(np.linalg.norm(reached.p - target.p)), ignore_collisions,
+                          dict(plan=(t1 - t0) * 1e3, timing=(t2 - t1) * 1e3, execute=(t3 - t2) * 1e3))
+
+    def actuate_gripper(self, open_amount: float) -> int:
+        """Drive the fingers to ``open_amount`` holding the arm still; returns control steps used."""
+        opening = open_amount > self.gripper_target
+        self.gripper_target = float(open_amount)
+        hold = self.qpos()[:ARM_DOF]
+        previous = self.qpos()[ARM_DOF:]
+        steps = 0
+        for _ in range(GRIPPER_STEPS):
+            self.step(hold)
+            steps += 1
+            fingers = self.qpos()[ARM_DOF:]
+            if steps >= 3 and np.max(np.abs(fingers - previous)) < 2e-4:
+                break
+            previous = fingers
+        if opening:
+            for _ in range(RELEASE_STEPS // self.base._sim_steps_per_control + 1):
+                self.step(hold)
+                steps += 1
+        return steps

@@ -1,0 +1,68 @@
+"""A trained PolarNet as a policy: keystep observation + instruction -> absolute world-frame action.
+
+    policy = PolarNetPolicy.from_checkpoint("runs/x/last.pt")          # CPU by default
+    action = policy.act(keystep, instruction, step_id, task="close_jar")  # (8,) [x,y,z,qx,qy,qz,qw,open]
+
+Preprocessing is ``polarnet_ms.data.pointcloud`` with the checkpoint's config, as in training. ``task``
+selects the table rule (TASKS_KEEP_TABLE); it defaults to the checkpoint's task when it was trained on
+one. The 2048-point sample is drawn from a generator seeded per call with ``(seed, step_id)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .data.episode import Keystep
+from .data.pointcloud import PointCloudConfig, process_keystep, sample_points
+from .model.polarnet import PolarNet, PolarNetConfig
+from .model.text_encoder import TextEncoder
+from .train import TrainError, load_checkpoint
+
+
+class PolarNetPolicy:
+    def __init__(self, model: PolarNet, pc: PointCloudConfig, text_encoder: dict, tasks: list[str],
+                 device: str = "cpu", seed: int = 0):
+        self.model = model.to(device).eval()
+        self.pc, self.text_spec, self.tasks = pc, text_encoder, tasks
+        self.device, self.seed = torch.device(device), seed
+        self._encoder: TextEncoder | None = None
+        self._text: dict[str, torch.Tensor] = {}
+
+    @classmethod
+    def from_checkpoint(cls, path: str, device: str = "cpu", seed: int = 0) -> "PolarNetPolicy":
+        ck = load_checkpoint(path)
+        try:
+            model = PolarNet(PolarNetConfig(**ck["model_config"]))
+            model.load_state_dict(ck["model"])
+        except (TypeError, KeyError, RuntimeError) as e:
+            raise TrainError(f"checkpoint {path} does not match this model code: {str(e).splitlines()[0]}") from None
+        pc = dict(ck["pointcloud"], cameras=tuple(ck["pointcloud"]["cameras"]))
+        return cls(model, PointCloudConfig(**pc), ck["text_encoder"], ck["tasks"], device, seed)
+
+    def tokens(self, instruction: str) -> torch.Tensor:
+        """(L, D) token features, encoded once per string."""
+        if instruction not in self._text:
+            if self._encoder is None:
+                self._encoder = TextEncoder(self.text_spec["name"], self.text_spec["path"] or None)
+            self._text[instruction] = self._encoder.one(instruction)
+        return self._text[instruction]
+
+    @torch.inference_mode()
+    def act(self, keystep: Keystep, instruction: str, step_id: int, task: str | None = None) -> np.ndarray:
+        if task is None:
+            if len(set(self.tasks)) != 1:
+                raise TrainError(f"checkpoint was trained on {sorted(set(self.tasks))}: pass task=")
+            task = self.tasks[0]
+        cloud = process_keystep(keystep, task, self.pc)
+        rng = np.random.default_rng([self.seed, step_id])
+        fts = torch.from_numpy(sample_points(cloud.fts, self.pc.npoints, rng))[None]   # (1, N, C)
+        state = torch.tensor([[*keystep.tcp_pose, keystep.gripper_open]], dtype=torch.float32)  # (1, 8)
+        txt = self.tokens(instruction)[None]                                            # (1, L, D)
+        d = self.device
+        out = self.model(fts.to(d), torch.from_numpy(cloud.center)[None].to(d),
+                         torch.tensor([cloud.radius], dtype=torch.float32, device=d),
+                         torch.tensor([step_id], device=d), state.to(d), txt.to(d),
+                         torch.ones(txt.shape[:2], dtype=torch.bool, device=d))
+        open_ = float(torch.sigmoid(out["open_logit"][0]) > 0.5)
+        return np.concatenate([out["pos"][0].cpu().numpy(), out["quat"][0].cpu().numpy(), [open_]]).astype(np.float64)

@@ -1,0 +1,217 @@
+"""The scene every task shares: RLBench's tabletop with a Panda and four 128x128 cameras.
+
+World frame = RLBench's: z up, table top at z = 0.752, the Panda base at (-0.268, 0, 0.752)
+facing +x; each task's root is placed on the table at a random position and yaw inside the
+workspace box, as RLBench's ``_place_task`` does.
+
+Episode: ``reset(seed=s, options={"variation": v})``. All randomness comes from
+``numpy.random.default_rng(s)``; with no variation given, it is drawn from that generator
+(PerAct's "all variations"). Physics steps with no rendering; :meth:`capture` renders the cameras
+(at keysteps only).
+"""
+
+from __future__ import annotations
+
+from typing import Iterator
+
+import numpy as np
+import sapien
+import torch
+from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils import sapien_utils
+from mani_skill.utils.building.ground import build_ground
+from mani_skill.utils.structs.types import SimConfig
+
+from polarnet_ms.data.episode import CAMERAS, TABLE_TOP_Z, CameraFrame, Keystep
+
+from polarnet_ms.planning.feasibility import waypoints_reachable
+from polarnet_ms.planning.kinematics import PandaKinematics
+
+from . import lowpoly_panda  # noqa: F401  (registers the "panda_lowpoly" agent)
+from .conditions import Condition
+from .render import render_backend_name
+from .waypoints import Waypoint, yaw_pose
+
+# RLBench's Panda model frame is link0's bounding-box centre at (-0.309, 0, 0.82); link0's URDF
+# origin sits 4.1 cm in front of and 7 cm below that centre.
+ROBOT_BASE = (-0.268, 0.0, TABLE_TOP_Z)
+# RLBench's Panda start (panda.ttm), fingers fully open.
+REST_QPOS = np.array([0.0, 0.1745, 0.0, -0.8727, 0.0, 1.2217, 0.7854, 0.04, 0.04])
+# Box (world x, y) that a task's rotated footprint must stay inside (RLBench's `workspace`).
+WORKSPACE_X = (-0.075, 0.575)
+WORKSPACE_Y = (-0.455, 0.455)
+TABLE_X, TABLE_Y = (-0.7, 1.0), (-0.9, 0.9)
+CAMERA_SIZE = 128
+STATIC_CAMERAS = {  # name -> (eye, target), world metres
+    "left_shoulder": ((-0.15, 0.45, 1.50), (0.36, 0.0, 0.85)),
+    "right_shoulder": ((-0.15, -0.45, 1.50), (0.36, 0.0, 0.85)),
+    "front": ((1.25, 0.0, 1.40), (0.25, 0.0, 0.85)),
+}
+# On panda_hand: camera +x along the hand's approach axis (+z), 5 cm off-axis (RLBench: ~9 cm
+# behind the tip, 5 cm off-axis).
+WRIST_MOUNT = sapien.Pose(p=[0.0465, -0.02, 0.036], q=[0.0, 0.70710678, 0.0, 0.70710678])
+SETTLE_STEPS = 10           # RLBench STEPS_BEFORE_EPISODE_START, in control steps of 0.05 s
+PLACEMENT_TRIES = 40        # RLBench retries init_episode up to 40 times on reset
+
+
+class VariationError(ValueError):
+    """A variation index outside ``range(variation_count)``."""
+
+
+class RLBenchEnv(BaseEnv):
+    """Base of every task. Subclasses set the class attributes and implement the hooks below."""
+
+    SUPPORTED_ROBOTS = ["panda_lowpoly", "panda"]
+    SUPPORTED_REWARD_MODES = ["sparse", "none"]
+    task_name: str = ""
+    variation_count: int = 1
+    base_rotation_bounds: tuple[float, float] = (-np.pi, np.pi)
+    # The task's footprint in its own frame, ((xmin, xmax), (ymin, ymax)) metres, used for placement.
+    task_bounds: tuple[tuple[float, float], tuple[float, float]] = ((-0.1, 0.1), (-0.1, 0.1))
+
+    # ----- hooks for tasks -------------------------------------------------------------------
+    def load_task(self) -> None:
+        """Build the task's objects (called once per scene build)."""
+
+    def instructions(self, variation: int) -> list[str]:
+        raise NotImplementedError
+
+    def init_episode(self, variation: int, rng: np.random.Generator) -> Condition:
+        """Place objects relative to ``self.task_pose``, set colours; return the success condition."""
+        raise NotImplementedError
+
+    def expert(self) -> Iterator[Waypoint]:
+        """The scripted demonstration's waypoints, computed from the current state."""
+        raise NotImplementedError
+
+    def graspable(self) -> list:
+        """Actors the gripper may hold (for NothingGrasped and the collision world)."""
+        return []
+
+    # ----- ManiSkill plumbing ------------------------------------------------------------------
+    def __init__(self, *args, robot_uids="panda_lowpoly", render_backend=None, control_mode="pd_joint_pos",
+                 **kwargs):
+        self.variation = 0
+        self.task_pose = sapien.Pose()
+        self.success_condition: Condition | None = None
+        super().__init__(*args, robot_uids=robot_uids, control_mode=control_mode,
+                         render_backend=render_backend or render_backend_name(), **kwargs)
+
+    @property
+    def _default_sim_config(self):
+        return SimConfig(sim_freq=100, control_freq=20)
+
+    @property
+    def _default_sensor_configs(self):
+        configs = [CameraConfig(name, sapien_utils.look_at(eye, target), CAMERA_SIZE, CAMERA_SIZE,
+                                fov=np.deg2rad(60), near=0.01, far=10.0)
+                   for name, (eye, target) in STATIC_CAMERAS.items()]
+        configs.append(CameraConfig("wrist", WRIST_MOUNT, CAMERA_SIZE, CAMERA_SIZE, fov=np.deg2rad(60),
+                                    near=0.01, far=10.0, mount=self.agent.robot.links_map["panda_hand"]))
+        return configs
+
+    @property
+    def _default_human_render_camera_configs(self):
+        return CameraConfig("render_camera", sapien_utils.look_at((1.0, 0.9, 1.6), (0.2, 0.0, 0.8)),
+                            512, 512, fov=np.deg2rad(55), near=0.01, far=10.0)
+
+    def _load_agent(self, options: dict):
+        super()._load_agent(options, sapien.Pose(p=ROBOT_BASE))
+
+    def _load_scene(self, options: dict):
+        half = [(TABLE_X[1] - TABLE_X[0]) / 2, (TABLE_Y[1] - TABLE_Y[0]) / 2, TABLE_TOP_Z / 2]
+        builder = self.scene.create_actor_builder()
+        centre = [(TABLE_X[0] + TABLE_X[1]) / 2, (TABLE_Y[0] + TABLE_Y[1]) / 2, TABLE_TOP_Z / 2]
+        builder.add_box_collision(sapien.Pose(centre), half)
+        builder.add_box_visual(sapien.Pose(centre), half, material=sapien.render.RenderMaterial(
+            base_color=[0.55, 0.42, 0.32, 1.0]))
+        builder.initial_pose = sapien.Pose()
+        self.table = builder.build_static(name="table")
+        self.ground = build_ground(self.scene, altitude=0.0)
+        self.load_task()
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        seed = int(self._episode_seed[0])
+        rng = np.random.default_rng(seed)
+        variation = options.get("variation")
+        self.variation = int(rng.integers(self.variation_count)) if variation is None else int(variation)
+        if not 0 <= self.variation < self.variation_count:
+            raise VariationError(f"{self.task_name}: variation {variation} out of range "
+                                 f"0..{self.variation_count - 1}")
+        self.agent.reset(REST_QPOS)
+        self.agent.robot.set_joint_drive_targets(torch.tensor(REST_QPOS, dtype=torch.float32)[None], self.agent.robot.active_joints)
+        check_rng = np.random.default_rng([seed, 1])  # IK restarts must not shift the episode's draws
+        for self.placement_attempts in range(1, PLACEMENT_TRIES + 1):
+            self.task_pose = self._sample_task_pose(rng)
+            self.success_condition = self.init_episode(self.variation, rng)
+            if waypoints_reachable(self._kinematics(), REST_QPOS, self.expert(), check_rng):
+                break
+        self._settle()
+
+    def _kinematics(self) -> PandaKinematics:
+        if getattr(self, "_kin", None) is None or self._kin.robot is not self.agent.robot:
+            self._kin = PandaKinematics(self.agent.robot)
+        return self._kin
+
+    def _settle(self):
+        for _ in range(SETTLE_STEPS * self._sim_steps_per_control):
+            self.scene.step()
+
+    def _sample_task_pose(self, rng: np.random.Generator) -> sapien.Pose:
+        """Uniform yaw in ``base_rotation_bounds``; uniform (x, y) keeping the rotated footprint in the workspace."""
+        yaw = rng.uniform(*self.base_rotation_bounds)
+        (x0, x1), (y0, y1) = self.task_bounds
+        corners = np.array([[x0, y0], [x0, y1], [x1, y0], [x1, y1]])
+        c, s = np.cos(yaw), np.sin(yaw)
+        rotated = corners @ np.array([[c, s], [-s, c]])
+        lo, hi = rotated.min(axis=0), rotated.max(axis=0)
+        x = rng.uniform(WORKSPACE_X[0] - lo[0], max(WORKSPACE_X[0] - lo[0], WORKSPACE_X[1] - hi[0]))
+        y = rng.uniform(WORKSPACE_Y[0] - lo[1], max(WORKSPACE_Y[0] - lo[1], WORKSPACE_Y[1] - hi[1]))
+        return yaw_pose([x, y, TABLE_TOP_Z], yaw)
+
+    def evaluate(self) -> dict:
+        ok = bool(self.success_condition()) if self.success_condition is not None else False
+        return dict(success=torch.tensor([ok]))
+
+    def compute_sparse_reward(self, obs, action, info):
+        return info["success"].float()
+
+    # ----- observations --------------------------------------------------------------------
+    def gripper_open_amount(self) -> float:
+        """Mean finger opening in [0, 1] (1 = fully open, 0.04 m per finger)."""
+        fingers = self.agent.robot.get_qpos()[0, 7:9].cpu().numpy()
+        return float(np.clip(fingers.mean() / 0.04, 0.0, 1.0))
+
+    def tcp_pose(self) -> np.ndarray:
+        """(7,) world TCP pose [x, y, z, qx, qy, qz, qw] (xyzw, the dataset's order)."""
+        pose = self.agent.tcp.pose.sp
+        w, x, y, z = pose.q
+        return np.array([*pose.p, x, y, z, w], dtype=np.float64)
+
+    def capture(self, gripper_open: float, frame: int = 0, cameras=CAMERAS) -> Keystep:
+        """Render ``cameras`` now and return a :class:`Keystep` (RGB, depth m, intrinsics, extrinsics)."""
+        self.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+        sensors = {name: self._sensors[name] for name in cameras}
+        for sensor in sensors.values():
+            sensor.capture()
+        frames = {}
+        for name, sensor in sensors.items():
+            raw = sensor.get_obs(rgb=True, depth=True, position=False, segmentation=False)
+            params = sensor.get_params()
+            depth_mm = raw["depth"][0, ..., 0].cpu().numpy().astype(np.float32)
+            frames[name] = CameraFrame(
+                rgb=raw["rgb"][0].cpu().numpy().astype(np.uint8),
+                depth=depth_mm / 1000.0,
+                intrinsic=params["intrinsic_cv"][0].cpu().numpy().astype(np.float64),
+                cam2world=np.linalg.inv(_homogeneous(params["extrinsic_cv"][0].cpu().numpy())),
+            )
+        return Keystep(cameras=frames, tcp_pose=self.tcp_pose(), gripper_open=float(gripper_open),
+                       qpos=self.agent.robot.get_qpos()[0].cpu().numpy().astype(np.float64), frame=frame)
+
+
+def _homogeneous(extrinsic: np.ndarray) -> np.ndarray:
+    """(3, 4) world->camera [R|t] to (4, 4)."""
+    out = np.eye(4)
+    out[:3, :4] = extrinsic
+    return out

@@ -1,0 +1,154 @@
+"""Primitive builders shared by tasks: coloured boxes, a chest of drawers, spring buttons.
+
+Everything is built at the origin; tasks place objects relative to ``env.task_pose`` in
+``init_episode``. Sizes are metres; colours RGB in [0, 1].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import sapien
+
+WOOD = (0.72, 0.62, 0.48)
+DRAWER_WOOD = (0.86, 0.81, 0.74)
+HANDLE_GREY = (0.35, 0.35, 0.35)
+
+# Joint frame: a prismatic joint moves along its frame's +x.
+ALONG_Y = sapien.Pose(q=[np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)])   # x -> +y
+ALONG_Z = sapien.Pose(q=[np.cos(np.pi / 4), 0.0, -np.sin(np.pi / 4), 0.0])  # x -> +z
+
+
+def material(rgb) -> sapien.render.RenderMaterial:
+    return sapien.render.RenderMaterial(base_color=[*rgb, 1.0])
+
+
+def add_box(builder, centre, half_size, rgb, collision: bool = True, density: float = 500.0) -> None:
+    pose = sapien.Pose(p=np.asarray(centre, dtype=np.float64))
+    if collision:
+        builder.add_box_collision(pose, half_size, density=density)
+    builder.add_box_visual(pose, half_size, material=material(rgb))
+
+
+def add_cylinder_z(builder, centre, radius, half_height, rgb, collision: bool = True) -> None:
+    """A cylinder whose axis is world/link z (SAPIEN's cylinders lie along x)."""
+    pose = sapien.Pose(p=np.asarray(centre, dtype=np.float64)) * ALONG_Z
+    if collision:
+        builder.add_cylinder_collision(pose, radius, half_height)
+    builder.add_cylinder_visual(pose, radius, half_height, material=material(rgb))
+
+
+def set_color(entity_like, rgb) -> None:
+    """Recolour every render shape of an actor or link (ManiSkill struct or SAPIEN entity)."""
+    entities = [o.entity if hasattr(o, "entity") else o for o in getattr(entity_like, "_objs", [entity_like])]
+    for entity in entities:
+        body = entity.find_component_by_type(sapien.render.RenderBodyComponent)
+        for shape in body.render_shapes:
+            for part in shape.parts:
+                part.material.set_base_color([*rgb, 1.0])
+
+
+def build_static_box(scene, name: str, half_size, rgb):
+    builder = scene.create_actor_builder()
+    add_box(builder, (0, 0, 0), half_size, rgb)
+    builder.initial_pose = sapien.Pose()
+    return builder.build_static(name=name)
+
+
+@dataclass
+class ChestOfDrawers:
+    """A fixed frame with three drawers on prismatic joints along +y (the front faces +y).
+
+    Joint i (0 bottom, 1 middle, 2 top) opens 0 -> ``travel`` metres toward +y.
+    ``handles[i]`` is the handle bar centre in the drawer link's frame.
+    """
+    articulation: object
+    drawers: list
+    handles: list
+
+    def handle_pose(self, i: int) -> sapien.Pose:
+        return self.drawers[i].pose.sp * sapien.Pose(p=self.handles[i])
+
+
+def build_chest_of_drawers(scene, name: str = "chest", width: float = 0.38, depth: float = 0.38,
+                           height: float = 0.38, legs: float = 0.087,
+                           drawer_centres_z=(0.163, 0.283, 0.403), drawer_size=(0.368, 0.357, 0.112),
+                           handle_standoff: float = 0.035, travel: float = 0.30) -> ChestOfDrawers:
+    wall = 0.01
+    b = scene.create_articulation_builder()
+    b.initial_pose = sapien.Pose()
+    root = b.create_link_builder()
+    root.set_name(f"{name}_frame")
+    hw, hd = width / 2, depth / 2
+    z0, z1 = legs, legs + height
+    for x in (-hw + wall / 2, hw - wall / 2):  # side walls
+        add_box(root, (x, 0, (z0 + z1) / 2), (wall / 2, hd, height / 2), WOOD)
+    add_box(root, (0, -hd + wall / 2, (z0 + z1) / 2), (hw, wall / 2, height / 2), WOOD)  # back
+    add_box(root, (0, 0, z1 - wall / 2), (hw, hd, wall / 2), WOOD)  # top
+    add_box(root, (0, 0, z0 + wall / 2), (hw, hd, wall / 2), WOOD)  # bottom
+    for x in (-hw + 0.02, hw - 0.02):  # legs
+        for y in (-hd + 0.02, hd - 0.02):
+            add_box(root, (x, y, legs / 2), (0.015, 0.015, legs / 2), WOOD)
+    dw, dd, dh = (s / 2 for s in drawer_size)
+    drawers, handles = [], []
+    for i, zc in enumerate(drawer_centres_z):
+        link = b.create_link_builder(root)
+        link.set_name(f"{name}_drawer_{i}")
+        link.set_joint_name(f"{name}_drawer_joint_{i}")
+        # Drawer link frame: centre of its front panel's back face at q = 0.
+        link.set_joint_properties("prismatic", limits=[[0.0, travel]],
+                                  pose_in_parent=sapien.Pose(p=[0, hd - wall, zc]) * ALONG_Y,
+                                  pose_in_child=ALONG_Y, friction=0.0, damping=2.0)
+        add_box(link, (0, wall / 2, 0), (hw - 0.002, wall / 2, dh + 0.004), DRAWER_WOOD)  # front panel
+        add_box(link, (0, -dd, -dh + wall / 2), (dw - wall, dd, wall / 2), DRAWER_WOOD, density=300)  # floor
+        for x in (-dw + wall, dw - wall):
+            add_box(link, (x, -dd, 0), (wall / 2, dd, dh * 0.8), DRAWER_WOOD, density=300)
+        add_box(link, (0, -2 * dd + wall, 0), (dw - wall, wall / 2, dh * 0.8), DRAWER_WOOD, density=300)
+        handle = np.array([0.0, wall + handle_standoff, 0.0])
+        add_box(link, handle, (0.06, 0.008, 0.008), HANDLE_GREY)  # bar along x
+        for x in (-0.05, 0.05):
+            add_box(link, (x, wall + handle_standoff / 2, 0), (0.006, handle_standoff / 2, 0.006), HANDLE_GREY)
+        drawers.append(link)
+        handles.append(handle)
+    articulation = b.build(name=name, fix_root_link=True)
+    links = {link.name: link for link in articulation.links}
+    return ChestOfDrawers(articulation, [links[f"{name}_drawer_{i}"] for i in range(len(drawer_centres_z))], handles)
+
+
+@dataclass
+class Button:
+    """A static coloured base with a round cap on a spring (prismatic joint along z).
+
+    The cap's top is at ``CAP_TOP_AT_ZERO + q`` above the base's bottom; q starts at ``REST``.
+    """
+    articulation: object
+    base: object
+    cap: object
+
+    REST = 0.003
+    LIMITS = (-0.007, 0.003)
+    CAP_TOP_AT_ZERO = 0.023
+
+
+def build_button(scene, name: str, base_size=(0.10, 0.10, 0.021), cap_radius=0.028,
+                 cap_rgb=(1.0, 0.0, 0.0)) -> Button:
+    b = scene.create_articulation_builder()
+    b.initial_pose = sapien.Pose()
+    base = b.create_link_builder()
+    base.set_name(f"{name}_base")
+    add_box(base, (0, 0, base_size[2] / 2), [s / 2 for s in base_size], (0.5, 0.5, 0.5))
+    cap = b.create_link_builder(base)
+    cap.set_name(f"{name}_cap")
+    cap.set_joint_name(f"{name}_joint")
+    cap_half = 0.006
+    cap.set_joint_properties("prismatic", limits=[list(Button.LIMITS)],
+                             pose_in_parent=sapien.Pose(p=[0, 0, Button.CAP_TOP_AT_ZERO]) * ALONG_Z,
+                             pose_in_child=ALONG_Z, friction=0.0, damping=0.0)
+    add_cylinder_z(cap, (0, 0, -cap_half), cap_radius, cap_half, cap_rgb)
+    articulation = b.build(name=name, fix_root_link=True)
+    joint = articulation.active_joints[0]
+    joint.set_drive_properties(stiffness=300.0, damping=10.0, force_limit=250.0)
+    joint.set_drive_target(Button.REST)
+    links = {link.name: link for link in articulation.links}
+    return Button(articulation, links[f"{name}_base"], links[f"{name}_cap"])

@@ -1,0 +1,35 @@
+"""What a task's expert declares: a sequence of TCP waypoints with RLBench's extension flags."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import sapien
+
+# TCP orientations (SAPIEN wxyz). The Panda TCP frame: +z is the approach axis, the fingers
+# close along +-y.
+TOP_DOWN = sapien.Pose(q=[0.0, 1.0, 0.0, 0.0])  # approach straight down (-z world), fingers along world y
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """Reach ``pose`` (world TCP pose), then set the gripper.
+
+    gripper: None keeps it; otherwise the open amount in [0, 1] to actuate to after arriving
+    (RLBench ``open_gripper()`` = 1.0, ``close_gripper()`` = 0.0, ``close_gripper(0.1)`` = 0.1).
+    ignore_collisions / linear: RLBench's extension-string flags for the motion *to* this pose.
+    """
+    pose: sapien.Pose
+    gripper: float | None = None
+    ignore_collisions: bool = False
+    linear: bool = False
+    name: str = ""
+
+
+def yaw_pose(p, yaw: float) -> sapien.Pose:
+    """A pose at ``p`` rotated by ``yaw`` radians about world z."""
+    return sapien.Pose(p=np.asarray(p, dtype=np.float64), q=[np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+
+# The Panda fingertips reach 9.5 mm beyond ManiSkill's TCP (panda_hand_tcp) along the approach axis.
+FINGERTIP_BEYOND_TCP = 0.0095

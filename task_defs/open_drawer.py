@@ -1,0 +1,54 @@
+"""open_drawer — open the bottom, middle or top drawer of a chest of drawers.
+
+Variations (3, RLBench order): 0 bottom, 1 middle, 2 top.
+Randomisation: none inside the task; the whole task is placed with yaw in [-pi/8, pi/8].
+Scene: a 0.38 m cube chest on 9 cm legs, front facing the task's +y; three drawers on prismatic
+joints (0 -> 0.30 m, free sliding), each with a horizontal bar handle 3.5 cm proud of its front.
+Success: the chosen drawer's joint moved more than 0.15 m (RLBench ``JointCondition``).
+Expert (3 waypoints): 8.7 cm in front of the handle, gripper horizontal and pointing -y, open;
+at the handle, close; pull 23.7 cm out along +y (ignore_collisions, linear).
+"""
+
+import numpy as np
+import sapien
+from mani_skill.utils.registration import register_env
+
+from polarnet_ms.sim.base_env import RLBenchEnv
+from polarnet_ms.sim.builders import build_chest_of_drawers
+from polarnet_ms.sim.conditions import JointMoved
+from polarnet_ms.sim.waypoints import Waypoint
+
+OPTIONS = ("bottom", "middle", "top")
+# TCP frame for a horizontal grasp of a bar along the task's x: approach -y, fingers close along z.
+HORIZONTAL_GRASP = sapien.Pose(q=[np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0])  # +90 deg about x
+
+
+@register_env("OpenDrawer-v1", max_episode_steps=10_000)
+class OpenDrawer(RLBenchEnv):
+    task_name = "open_drawer"
+    variation_count = 3
+    base_rotation_bounds = (-np.pi / 8, np.pi / 8)
+    task_bounds = ((-0.2, 0.2), (-0.2, 0.45))  # the chest plus the pulled-out drawer
+
+    def load_task(self):
+        self.chest = build_chest_of_drawers(self.scene)
+
+    def instructions(self, variation):
+        option = OPTIONS[variation]
+        return [f"open the {option} drawer",
+                f"grip the {option} handle and pull the {option} drawer open",
+                f"slide the {option} drawer open"]
+
+    def init_episode(self, variation, rng):
+        self.chest.articulation.set_root_pose(self.task_pose)
+        self.chest.articulation.set_qpos(np.zeros(3))
+        return JointMoved(self.chest.articulation, variation, 0.15)
+
+    def expert(self):
+        handle = self.chest.handle_pose(self.variation)
+        grasp = sapien.Pose(p=handle.p, q=(self.task_pose * HORIZONTAL_GRASP).q)
+        out_y = self.task_pose.to_transformation_matrix()[:3, 1]  # the task's +y in the world
+        yield Waypoint(sapien.Pose(grasp.p + 0.087 * out_y, grasp.q), gripper=1.0, name="pre_grasp")
+        yield Waypoint(grasp, gripper=0.0, name="grasp")
+        yield Waypoint(sapien.Pose(grasp.p + 0.237 * out_y, grasp.q), ignore_collisions=True, linear=True,
+                       name="pull")
