@@ -298,7 +298,8 @@ def train(cfg: TrainConfig) -> Path:
     loader = torch.utils.data.DataLoader(
         WindowDataset(episodes, text, cfg.npoints, cfg.max_window),
         batch_sampler=StepSampler(len(episodes), cfg.batch_episodes, cfg.seed, rank, start, cfg.num_steps),
-        collate_fn=Collate(model_cfg if cfg.precompute_geometry else None), num_workers=cfg.num_workers)
+        collate_fn=Collate(model_cfg if cfg.precompute_geometry else None), num_workers=cfg.num_workers,
+        generator=torch.Generator().manual_seed(cfg.seed))  # keeps the global RNG (dropout) resumable
     writer = SummaryWriter(str(out / "tb")) if rank == 0 else None
     tasks = [meta["task"] for _, meta in caches]
     text_path = cfg.text_encoder_path

@@ -1,0 +1,44 @@
+"""The RLBench task suite as ManiSkill environments, and the registry other tools use.
+
+``TASKS`` maps RLBench task names to env ids; importing this package registers the envs (and
+configures the renderer). ``python -m mani_skill.trajectory.replay_trajectory`` finds them through
+the env id ``task_defs:<EnvId>`` stored in datasets.
+"""
+
+from __future__ import annotations
+
+import polarnet_ms.sim  # noqa: F401  (renderer bootstrap before any env is built)
+
+from .open_drawer import OpenDrawer
+from .push_buttons import PushButtons
+
+_CLASSES = {cls.task_name: cls for cls in (OpenDrawer, PushButtons)}
+TASKS: dict[str, str] = {name: cls.env_id for name, cls in _CLASSES.items()}
+
+
+class UnknownTaskError(KeyError):
+    def __str__(self) -> str:
+        return f"unknown task {self.args[0]!r}; available: {', '.join(sorted(TASKS))}"
+
+
+def task_class(name: str):
+    if name not in _CLASSES:
+        raise UnknownTaskError(name)
+    return _CLASSES[name]
+
+
+def variation_count(name: str) -> int:
+    return task_class(name).variation_count
+
+
+def instructions(name: str, variation: int) -> list[str]:
+    count = variation_count(name)
+    if not 0 <= variation < count:
+        raise ValueError(f"{name}: variation {variation} out of range 0..{count - 1}")
+    return task_class(name).instructions(variation)
+
+
+def env_id(name: str, importable: bool = False) -> str:
+    """The gymnasium id; with ``importable`` the ``module:id`` form that imports this package first."""
+    task_class(name)
+    return f"task_defs:{TASKS[name]}" if importable else TASKS[name]

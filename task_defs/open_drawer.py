@@ -11,9 +11,8 @@ at the handle, close; pull 23.7 cm out along +y (ignore_collisions, linear).
 
 import numpy as np
 import sapien
-from mani_skill.utils.registration import register_env
 
-from polarnet_ms.sim.base_env import RLBenchEnv
+from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.builders import build_chest_of_drawers
 from polarnet_ms.sim.conditions import JointMoved
 from polarnet_ms.sim.waypoints import Waypoint
@@ -23,7 +22,7 @@ OPTIONS = ("bottom", "middle", "top")
 HORIZONTAL_GRASP = sapien.Pose(q=[np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0])  # +90 deg about x
 
 
-@register_env("OpenDrawer-v1", max_episode_steps=10_000)
+@register_task("OpenDrawer-v1")
 class OpenDrawer(RLBenchEnv):
     task_name = "open_drawer"
     variation_count = 3
@@ -33,7 +32,8 @@ class OpenDrawer(RLBenchEnv):
     def load_task(self):
         self.chest = build_chest_of_drawers(self.scene)
 
-    def instructions(self, variation):
+    @classmethod
+    def instructions(cls, variation):
         option = OPTIONS[variation]
         return [f"open the {option} drawer",
                 f"grip the {option} handle and pull the {option} drawer open",

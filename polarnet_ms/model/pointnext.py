@@ -89,12 +89,12 @@ class Geometry:
     FIELDS = ("pos", "sample", "group", "interp_idx", "interp_w")
 
     def to(self, device) -> "Geometry":
-        return Geometry(*[[t.to(device) for t in getattr(self, f)] for f in FIELDS])
+        return Geometry(*[[t.to(device) for t in getattr(self, f)] for f in Geometry.FIELDS])
 
     @staticmethod
     def cat(parts: list["Geometry"]) -> "Geometry":
         return Geometry(*[[torch.cat(ts) for ts in zip(*[getattr(g, f) for g in parts])]
-                          for f in FIELDS])
+                          for f in Geometry.FIELDS])
 
 
 @torch.no_grad()

@@ -8,6 +8,7 @@ trajectory wrap the env.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -42,6 +43,8 @@ class MoveReport:
     tcp_error: float                  # metres, reached TCP vs requested
     collisions_ignored: bool = False
     timings_ms: dict = field(default_factory=dict)
+    settle_steps: int = 0             # of ``steps``, those holding the goal after the timed path ended
+    gripper_steps: int = 0            # control steps spent actuating the gripper after arriving
 
 
 def gripper_action(open_amount: float) -> float:
@@ -121,8 +124,6 @@ class ArmExecutor:
 
     def move_to(self, target: sapien.Pose, ignore_collisions: bool = False, linear: bool = False,
                 stop_on_success: bool = False) -> MoveReport:
-        import time
-
         t0 = time.perf_counter()
         path, planner = self.plan(target, ignore_collisions, linear)
         t1 = time.perf_counter()
@@ -136,6 +137,7 @@ class ArmExecutor:
             if stop_on_success and self.success_seen:
                 break
         goal = trajectory[-1]
+        tracked = steps
         for _ in range(HOLD_STEPS):
             if np.max(np.abs(self.qpos()[:ARM_DOF] - goal)) < SETTLED_RAD or (stop_on_success and self.success_seen):
                 break
@@ -145,7 +147,16 @@ class ArmExecutor:
         reached = self.kin.tcp_pose(self.qpos())
         return MoveReport(planner, steps, float(np.max(np.abs(self.qpos()[:ARM_DOF] - goal))),
                           float(np.linalg.norm(reached.p - target.p)), ignore_collisions,
-                          dict(plan=(t1 - t0) * 1e3, timing=(t2 - t1) * 1e3, execute=(t3 - t2) * 1e3))
+                          dict(plan=(t1 - t0) * 1e3, timing=(t2 - t1) * 1e3, execute=(t3 - t2) * 1e3),
+                          settle_steps=steps - tracked)
+
+    def execute_waypoint(self, waypoint, stop_on_success: bool = False) -> MoveReport:
+        """Reach a task :class:`~polarnet_ms.sim.waypoints.Waypoint`, then apply its gripper action."""
+        report = self.move_to(waypoint.pose, waypoint.ignore_collisions, waypoint.linear, stop_on_success)
+        if waypoint.gripper is not None and not (stop_on_success and self.success_seen):
+            report.gripper_steps = self.actuate_gripper(waypoint.gripper)
+            report.steps += report.gripper_steps
+        return report
 
     def actuate_gripper(self, open_amount: float) -> int:
         """Drive the fingers to ``open_amount`` holding the arm still; returns control steps used."""

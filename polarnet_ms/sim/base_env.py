@@ -21,6 +21,7 @@ from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.building.ground import build_ground
+from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.types import SimConfig
 
 from polarnet_ms.data.episode import CAMERAS, TABLE_TOP_Z, CameraFrame, Keystep
@@ -55,6 +56,17 @@ SETTLE_STEPS = 10           # RLBench STEPS_BEFORE_EPISODE_START, in control ste
 PLACEMENT_TRIES = 40        # RLBench retries init_episode up to 40 times on reset
 
 
+MAX_EPISODE_STEPS = 10_000  # control steps; evaluation caps episodes by keysteps, not steps
+
+
+def register_task(env_id: str):
+    """Class decorator: register a task env with ManiSkill/gymnasium under ``env_id``."""
+    def wrap(cls):
+        cls.env_id = env_id
+        return register_env(env_id, max_episode_steps=MAX_EPISODE_STEPS)(cls)
+    return wrap
+
+
 class VariationError(ValueError):
     """A variation index outside ``range(variation_count)``."""
 
@@ -65,6 +77,7 @@ class RLBenchEnv(BaseEnv):
     SUPPORTED_ROBOTS = ["panda_lowpoly", "panda"]
     SUPPORTED_REWARD_MODES = ["sparse", "none"]
     task_name: str = ""
+    env_id: str = ""
     variation_count: int = 1
     base_rotation_bounds: tuple[float, float] = (-np.pi, np.pi)
     # The task's footprint in its own frame, ((xmin, xmax), (ymin, ymax)) metres, used for placement.
@@ -74,7 +87,9 @@ class RLBenchEnv(BaseEnv):
     def load_task(self) -> None:
         """Build the task's objects (called once per scene build)."""
 
-    def instructions(self, variation: int) -> list[str]:
+    @classmethod
+    def instructions(cls, variation: int) -> list[str]:
+        """Every description template of the variation, verbatim (RLBench order)."""
         raise NotImplementedError
 
     def init_episode(self, variation: int, rng: np.random.Generator) -> Condition:

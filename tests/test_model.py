@@ -1,0 +1,134 @@
+"""PolarNet model: geometry against brute force, shapes through every stage, parameter count."""
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from polarnet_ms.model import build_polarnet
+from polarnet_ms.model.fusion import quat_to_euler_xyz
+from polarnet_ms.model.pointnext import (LinearBN, SetAbstraction, ball_query, build_geometry,
+                                         farthest_point_sample, pairwise_sq_dist, three_nn_weights)
+
+
+def brute_fps(p: np.ndarray, m: int) -> list[int]:
+    chosen = [0]
+    for _ in range(m - 1):
+        d = np.min([((p - p[c]) ** 2).sum(1) for c in chosen], axis=0)
+        chosen.append(int(np.argmax(d)))
+    return chosen
+
+
+def test_fps_matches_brute_force():
+    pos = torch.rand(2, 200, 3, generator=torch.Generator().manual_seed(0))
+    idx = farthest_point_sample(pairwise_sq_dist(pos, pos), 50)
+    for b in range(2):
+        assert idx[b].tolist() == brute_fps(pos[b].double().numpy(), 50)
+    assert len(set(idx[0].tolist())) == 50
+
+
+def test_ball_query_matches_brute_force():
+    g = torch.Generator().manual_seed(1)
+    pos, r, k = torch.rand(2, 300, 3, generator=g), 0.15, 8
+    centers = pos[:, :40]
+    idx = ball_query(pairwise_sq_dist(centers, pos), r, k)
+    assert idx.shape == (2, 40, k)
+    for b in range(2):
+        for i in range(40):
+            hits = [j for j in range(300) if ((pos[b, j] - centers[b, i]) ** 2).sum() < r * r][:k]
+            expect = hits + [hits[0]] * (k - len(hits))
+            assert idx[b, i].tolist() == expect
+    assert (idx[..., 1] == idx[..., 0]).any()                          # some rows were padded
+
+
+def test_three_nn_matches_brute_force():
+    g = torch.Generator().manual_seed(2)
+    fine, coarse = torch.rand(1, 64, 3, generator=g), torch.rand(1, 16, 3, generator=g)
+    idx, w = three_nn_weights(pairwise_sq_dist(fine, coarse))
+    d = torch.cdist(fine[0].double(), coarse[0].double())
+    ref = d.argsort(-1)[:, :3]
+    assert torch.equal(idx[0], ref)
+    inv = 1 / (d.gather(1, ref) + 1e-8)
+    torch.testing.assert_close(w[0].double(), inv / inv.sum(-1, keepdim=True), rtol=1e-5, atol=1e-6)
+
+
+def test_geometry_levels():
+    pos = torch.rand(3, 256, 3) * 2 - 1
+    geo = build_geometry(pos, chunk=2)                                 # chunking must not change shapes
+    assert [p.shape[1] for p in geo.pos] == [256, 128, 64, 32, 16]
+    for k in range(4):
+        assert geo.group[k].shape == (3, geo.pos[k + 1].shape[1], 32)
+        assert geo.interp_idx[k].shape == (3, geo.pos[k].shape[1], 3)
+        torch.testing.assert_close(geo.interp_w[k].sum(-1), torch.ones(3, geo.pos[k].shape[1]))
+        assert int(geo.group[k].max()) < geo.pos[k].shape[1]
+    torch.testing.assert_close(geo.pos[1][1], pos[1][geo.sample[0][1]])
+
+
+def inputs(b=2, n=256, c=10, text_dim=384, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    fts = torch.randn(b, n, c, generator=g)
+    fts[..., :3] = torch.rand(b, n, 3, generator=g) * 2 - 1
+    state = torch.tensor([[0.1, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0]]).repeat(b, 1)
+    txt_mask = torch.ones(b, 6, dtype=torch.bool)
+    txt_mask[1, 4:] = False
+    return (fts, torch.tensor([[0.2, 0.0, 1.0]]).repeat(b, 1), torch.full((b,), 0.8), torch.arange(b),
+            state, torch.randn(b, 6, text_dim, generator=g), txt_mask)
+
+
+def test_shapes_through_every_stage():
+    torch.manual_seed(0)
+    m = build_polarnet(width=8, num_layers=1).eval()
+    args = inputs()
+    fts = args[0]
+    geo = m.geometry(fts)
+    feats = m.encoder(fts, geo)
+    assert [tuple(f.shape) for f in feats] == [(2, 256, 8), (2, 128, 16), (2, 64, 32), (2, 32, 64), (2, 16, 128)]
+    ctx = m.fusion(feats[4], geo.pos[4], args[3], args[4], args[5], args[6])
+    assert ctx.shape == (2, 16, 64)
+    fused = torch.cat([feats[4], ctx], -1)
+    f0 = m.decoder(feats[:4] + [fused], geo)
+    assert f0.shape == (2, 256, 8)
+    out = m(*args)
+    assert out["pos"].shape == (2, 3) and out["quat"].shape == (2, 4) and out["open_logit"].shape == (2,)
+    torch.testing.assert_close(out["quat"].norm(dim=-1), torch.ones(2))
+    torch.testing.assert_close(out["heatmap"].sum(-1), torch.ones(2))
+    out2 = m(*args, geometry=geo)                                      # precomputed == in-model geometry
+    torch.testing.assert_close(out["pos"], out2["pos"])
+    # the predicted position is the heatmap-weighted (point + offset), un-normalised to metres
+    assert (out["pos"] - args[1]).norm(dim=-1).max() < 3 * 0.8
+
+
+def test_eval_bn_folding_is_exact():
+    torch.manual_seed(0)
+    sa = SetAbstraction(8, 16, 0.2)
+    for mod in sa.modules():
+        if isinstance(mod, torch.nn.BatchNorm1d):
+            mod.running_mean.uniform_(-1, 1)
+            mod.running_var.uniform_(0.5, 2)
+            mod.weight.data.uniform_(0.5, 2)
+            mod.bias.data.uniform_(-1, 1)
+    pos = torch.rand(2, 64, 3)
+    geo = build_geometry(pos, radius=0.2, stages=1)
+    f = torch.randn(2, 64, 8)
+    args = (f, geo.pos[0], geo.pos[1], geo.sample[0], geo.group[0])
+    sa.eval()
+    folded = sa(*args)
+    for mod in sa.modules():                                           # unfolded path, running stats
+        if isinstance(mod, (SetAbstraction, LinearBN)):
+            mod.training = True
+    torch.testing.assert_close(sa(*args), folded, rtol=1e-5, atol=1e-5)
+
+
+def test_euler_matches_scipy():
+    q = Rotation.random(20, random_state=0).as_quat()                  # xyzw
+    ours = quat_to_euler_xyz(torch.tensor(q, dtype=torch.float64))
+    np.testing.assert_allclose(ours.numpy(), Rotation.from_quat(q).as_euler("xyz"), atol=1e-9)
+
+
+@pytest.mark.parametrize("text_dim,expected", [(512, 14_150_537), (384, 14_085_001)])
+def test_parameter_count(text_dim, expected):
+    m = build_polarnet(width=64, num_layers=2, text_dim=text_dim)
+    assert sum(p.numel() for p in m.parameters() if p.requires_grad) == expected
+    assert sum(p.numel() for p in m.encoder.parameters()) == 2_102_144
+    assert sum(p.numel() for p in m.decoder.parameters()) == 1_658_624
+    assert sum(p.numel() for p in m.fusion.transformer.parameters()) == 8_408_064

@@ -1,0 +1,125 @@
+"""Training loop, checkpoints and the policy, end to end on synthetic episodes (CPU)."""
+
+import numpy as np
+import pytest
+import torch
+
+from model_fixtures import make_episode
+from polarnet_ms import train
+from polarnet_ms.data.cache import build_cache
+from polarnet_ms.data.pointcloud import PointCloudConfig
+from polarnet_ms.policy import PolarNetPolicy
+
+TINY = ["--npoints", "512", "--width", "16", "--num-layers", "1", "--batch-episodes", "2"]
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("data")
+    eps = [make_episode(s, res=48) for s in range(2)]
+    cache = build_cache(eps, "pick_red_block", root / "cache", PointCloudConfig(npoints=512))
+    return root, eps, cache
+
+
+@pytest.fixture(scope="module")
+def overfit(data):
+    """200 steps on 2 episodes (8 keysteps) -- trained once, shared by the tests below."""
+    root, eps, cache = data
+    rc = train.main(["--datasets", str(cache), "--out", str(root / "run"), *TINY, "--num-steps", "200",
+                     "--warmup-steps", "10", "--lr", "2e-3", "--save-every", "100", "--log-every", "20"])
+    assert rc == 0
+    return root / "run" / "last.pt"
+
+
+def test_rotation_loss_is_sign_symmetric():
+    q = torch.nn.functional.normalize(torch.randn(4, 4), dim=-1)
+    target = torch.cat([torch.zeros(4, 3), q, torch.ones(4, 1)], 1)
+    out = {"pos": torch.zeros(4, 3), "open_logit": torch.full((4,), 20.0)}
+    _, same = train.polarnet_loss(dict(out, quat=q), target)
+    _, flipped = train.polarnet_loss(dict(out, quat=-q), target)
+    _, other = train.polarnet_loss(dict(out, quat=q.roll(1, dims=1)), target)
+    assert same["rot"] == pytest.approx(0.0, abs=1e-12) and flipped["rot"] == pytest.approx(0.0, abs=1e-12)
+    assert other["rot"] > 0.01 and same["pos"] == 0.0 and same["open"] < 1e-6
+
+
+def test_lr_schedule_and_decay_groups():
+    cfg = train.TrainConfig(num_steps=100, warmup_steps=10)
+    assert train.lr_factor(5, cfg) == 0.5 and train.lr_factor(10, cfg) == 1.0
+    assert train.lr_factor(55, cfg) == pytest.approx(0.5) and train.lr_factor(100, cfg) == 1e-5
+    model = torch.nn.Sequential(torch.nn.Linear(3, 3), torch.nn.LayerNorm(3))
+    decay, no_decay = train.make_optimizer(model, cfg).param_groups
+    assert len(decay["params"]) == 2 and decay["weight_decay"] == 0.001   # both weights, incl. LayerNorm
+    assert len(no_decay["params"]) == 2 and no_decay["weight_decay"] == 0.0
+
+
+def test_overfits_training_keysteps(overfit, data):
+    _, eps, _ = data
+    policy = PolarNetPolicy.from_checkpoint(str(overfit))
+    errors = [np.linalg.norm(policy.act(ep.keysteps[k], ep.instructions[0], k)[:3] - ep.actions()[k, :3])
+              for ep in eps for k in range(len(ep.keysteps) - 1)]
+    assert max(errors) < 0.02, errors
+    opens = [policy.act(ep.keysteps[k], ep.instructions[0], k)[7] for ep in eps for k in range(4)]
+    assert opens == [ep.actions()[k, 7] for ep in eps for k in range(4)]
+    assert (overfit.parent / "tb").is_dir()
+
+
+def test_checkpoint_round_trip_and_action_format(overfit, data):
+    _, eps, _ = data
+    a = PolarNetPolicy.from_checkpoint(str(overfit))
+    b = PolarNetPolicy.from_checkpoint(str(overfit))
+    ks = eps[1].keysteps[2]
+    out_a, out_b = a.act(ks, eps[1].instructions[1], 2), b.act(ks, eps[1].instructions[1], 2)
+    np.testing.assert_array_equal(out_a, out_b)
+    assert out_a.shape == (8,) and out_a[7] in (0.0, 1.0)
+    assert np.linalg.norm(out_a[3:7]) == pytest.approx(1.0, abs=1e-6)
+    ck = torch.load(overfit, weights_only=False)
+    assert ck["step"] == 200 and ck["schema"] == train.CHECKPOINT_SCHEMA and ck["versions"]["torch"]
+    assert ck["model_config"]["text_dim"] == 384 and ck["tasks"] == ["pick_red_block"]
+
+
+def test_resume_continues_from_checkpoint(data, tmp_path):
+    _, _, cache = data
+    args = ["--datasets", str(cache), *TINY, "--num-steps", "4", "--warmup-steps", "2", "--save-every", "2"]
+    assert train.main([*args, "--out", str(tmp_path / "a")]) == 0
+    full = torch.load(tmp_path / "a" / "last.pt", weights_only=False)
+    assert train.main([*args, "--out", str(tmp_path / "b"), "--num-steps", "2"]) == 0
+    assert train.main([*args, "--out", str(tmp_path / "b"), "--resume"]) == 0
+    resumed = torch.load(tmp_path / "b" / "last.pt", weights_only=False)
+    assert resumed["step"] == 4
+    for k, v in full["model"].items():
+        torch.testing.assert_close(resumed["model"][k], v, rtol=1e-4, atol=1e-5)
+
+
+def test_bad_inputs_give_one_line_errors(data, tmp_path, capsys):
+    root, _, cache = data
+    assert train.main(["--datasets", str(tmp_path / "missing"), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error:") and "not found" in err and "\n" not in err
+    assert train.main(["--datasets", str(cache), "--out", str(tmp_path / "y"), "--resume"]) == 2
+    assert capsys.readouterr().err.startswith("error: checkpoint")
+    bad = tmp_path / "corrupt.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(train.TrainError, match="cannot read checkpoint"):
+        PolarNetPolicy.from_checkpoint(str(bad))
+    torch.save({"schema": 999}, tmp_path / "future.pt")
+    with pytest.raises(train.TrainError, match="schema 999"):
+        PolarNetPolicy.from_checkpoint(str(tmp_path / "future.pt"))
+    assert train.main(["--datasets", str(cache), "--out", str(tmp_path / "z"), "--no-use-rgb"]) == 2
+    assert "another point-cloud config" in capsys.readouterr().err
+
+
+def test_precomputed_geometry_batches_match_model(data):
+    _, _, cache = data
+    from polarnet_ms.data.cache import load_episode
+    from polarnet_ms.model import build_polarnet
+    ds = train.WindowDataset([(cache, 0), (cache, 1)], {s: torch.randn(4, 384) for s in
+                             load_episode(cache, 0)["info"]["instructions"]}, 512, 3)
+    model = build_polarnet(width=8, num_layers=1).eval()
+    windows = [ds[(0, 7)], ds[(1, 8)]]
+    assert [len(w) for w in windows] == [3, 3] and windows[0][0]["step_id"] <= 1
+    batch = train.Collate(model.cfg)(windows)
+    assert batch["fts"].shape == (6, 512, 10) and batch["target"].shape == (6, 8)
+    with torch.no_grad():
+        a = train.forward(model, batch, "cpu")
+        b = train.forward(model, {k: v for k, v in batch.items() if k != "geometry"}, "cpu")
+    torch.testing.assert_close(a["pos"], b["pos"])
