@@ -150,7 +150,9 @@ class RLBenchEnv(BaseEnv):
         seed = int(self._episode_seed[0])
         rng = np.random.default_rng(seed)
         variation = options.get("variation")
-        self.variation = int(rng.integers(self.variation_count)) if variation is None else int(variation)
+        # Own stream for the variation draw: the scene is the same whether or not it was given.
+        drawn = int(np.random.default_rng([seed, 0]).integers(self.variation_count))
+        self.variation = drawn if variation is None else int(variation)
         if not 0 <= self.variation < self.variation_count:
             raise VariationError(f"{self.task_name}: variation {variation} out of range "
                                  f"0..{self.variation_count - 1}")
