@@ -8,6 +8,7 @@ held in the gripper, which move with the hand. No hand-kept obstacle lists.
 
 from __future__ import annotations
 
+import hashlib
 import xml.etree.ElementTree as ET
 from itertools import combinations
 from pathlib import Path
@@ -21,7 +22,7 @@ from .kinematics import PandaKinematics
 
 # PhysX capsules and cylinders lie along their local x axis; coal's along z.
 _X_FROM_Z = sapien.Pose(q=[np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])
-_geometry_cache: dict[int, tuple[object, object]] = {}  # id(shape) -> (shape kept alive, coal geometry)
+_mesh_cache: dict[tuple, object] = {}  # (convex?, vertex hash, triangle count) -> coal geometry
 
 
 def coal_transform(pose: sapien.Pose) -> coal.Transform3s:
@@ -46,26 +47,22 @@ def _mesh(vertices: np.ndarray, triangles: np.ndarray, convex: bool):
 def coal_geometry(shape) -> tuple[object, sapien.Pose] | None:
     """coal geometry of a PhysX collision shape and the pose offset to apply; None for planes."""
     offset = sapien.Pose()
-    if isinstance(shape, (physx.PhysxCollisionShapeCapsule, physx.PhysxCollisionShapeCylinder)):
-        offset = _X_FROM_Z
-    key = id(shape)
-    if key not in _geometry_cache:
-        if isinstance(shape, physx.PhysxCollisionShapeBox):
-            geom = coal.Box(*[float(2 * h) for h in shape.half_size])  # coal takes full lengths
-        elif isinstance(shape, physx.PhysxCollisionShapeSphere):
-            geom = coal.Sphere(float(shape.radius))
-        elif isinstance(shape, physx.PhysxCollisionShapeCapsule):
-            geom = coal.Capsule(float(shape.radius), float(2 * shape.half_length))
-        elif isinstance(shape, physx.PhysxCollisionShapeCylinder):
-            geom = coal.Cylinder(float(shape.radius), float(2 * shape.half_length))
-        elif isinstance(shape, physx.PhysxCollisionShapeConvexMesh):
-            geom = _mesh(shape.vertices * shape.scale, shape.triangles, convex=True)
-        elif isinstance(shape, physx.PhysxCollisionShapeTriangleMesh):
-            geom = _mesh(shape.vertices * shape.scale, shape.triangles, convex=False)
-        else:
-            return None
-        _geometry_cache[key] = (shape, geom)
-    return _geometry_cache[key][1], offset
+    if isinstance(shape, physx.PhysxCollisionShapeBox):
+        return coal.Box(*[float(2 * h) for h in shape.half_size]), offset  # coal takes full lengths
+    if isinstance(shape, physx.PhysxCollisionShapeSphere):
+        return coal.Sphere(float(shape.radius)), offset
+    if isinstance(shape, physx.PhysxCollisionShapeCapsule):
+        return coal.Capsule(float(shape.radius), float(2 * shape.half_length)), _X_FROM_Z
+    if isinstance(shape, physx.PhysxCollisionShapeCylinder):
+        return coal.Cylinder(float(shape.radius), float(2 * shape.half_length)), _X_FROM_Z
+    convex = isinstance(shape, physx.PhysxCollisionShapeConvexMesh)
+    if not convex and not isinstance(shape, physx.PhysxCollisionShapeTriangleMesh):
+        return None
+    vertices = np.ascontiguousarray(shape.vertices * shape.scale, dtype=np.float64)
+    key = (convex, hashlib.sha1(vertices.tobytes()).hexdigest(), len(shape.triangles))
+    if key not in _mesh_cache:  # content-addressed: scenes are rebuilt every episode, meshes repeat
+        _mesh_cache[key] = _mesh(vertices, shape.triangles, convex)
+    return _mesh_cache[key], offset
 
 
 def body_shapes(component) -> list[tuple[object, sapien.Pose]]:
@@ -133,9 +130,11 @@ class CollisionWorld:
         poses = self.kin.link_poses(q)
         for name, obj, local in self._robot_parts:
             obj.setTransform(coal_transform(poses[self._link_index[name]] * local))
+            obj.computeAABB()  # the broadphase reads AABBs, which setTransform leaves stale
         hand = poses[self._link_index["panda_hand"]]
         for obj, rel in self._held_parts:
             obj.setTransform(coal_transform(hand * rel))
+            obj.computeAABB()
 
     def _hits_scene(self, obj) -> bool:
         callback = coal.CollisionCallBackDefault()

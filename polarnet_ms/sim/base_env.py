@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from typing import Iterator
 
+import gymnasium as gym
 import numpy as np
 import sapien
 import torch
@@ -106,12 +107,21 @@ class RLBenchEnv(BaseEnv):
 
     # ----- ManiSkill plumbing ------------------------------------------------------------------
     def __init__(self, *args, robot_uids="panda_lowpoly", render_backend=None, control_mode="pd_joint_pos",
-                 **kwargs):
+                 reconfiguration_freq=1, **kwargs):
+        """``reconfiguration_freq=1`` rebuilds the physics scene at every reset (~0.2 s): PhysX keeps
+        contact and sleep state across resets, so without it an episode depends (at 1e-5 m) on the
+        episodes run before it in the same process."""
         self.variation = 0
         self.task_pose = sapien.Pose()
         self.success_condition: Condition | None = None
         super().__init__(*args, robot_uids=robot_uids, control_mode=control_mode,
-                         render_backend=render_backend or render_backend_name(), **kwargs)
+                         render_backend=render_backend or render_backend_name(),
+                         reconfiguration_freq=reconfiguration_freq, **kwargs)
+
+    def reset(self, seed=None, options=None):
+        if seed is not None and np.ndim(seed) == 0:
+            gym.Env.reset(self, seed=int(seed))  # gymnasium's own np_random, seeded as its API promises
+        return super().reset(seed=seed, options=options)
 
     @property
     def _default_sim_config(self):
@@ -151,7 +161,7 @@ class RLBenchEnv(BaseEnv):
         rng = np.random.default_rng(seed)
         variation = options.get("variation")
         # Own stream for the variation draw: the scene is the same whether or not it was given.
-        drawn = int(np.random.default_rng([seed, 0]).integers(self.variation_count))
+        drawn = int(np.random.default_rng([seed, 3]).integers(self.variation_count))
         self.variation = drawn if variation is None else int(variation)
         if not 0 <= self.variation < self.variation_count:
             raise VariationError(f"{self.task_name}: variation {variation} out of range "
@@ -190,6 +200,9 @@ class RLBenchEnv(BaseEnv):
     def evaluate(self) -> dict:
         ok = bool(self.success_condition()) if self.success_condition is not None else False
         return dict(success=torch.tensor([ok]))
+
+    def _get_obs_extra(self, info: dict) -> dict:
+        return dict(tcp_pose=self.agent.tcp.pose.raw_pose)  # (1, 7) [x, y, z, qw, qx, qy, qz] (SAPIEN order)
 
     def compute_sparse_reward(self, obs, action, info):
         return info["success"].float()

@@ -1,0 +1,114 @@
+"""The task environments: gymnasium API, determinism, success semantics, instructions, capture."""
+
+import warnings
+
+import numpy as np
+import pytest
+from conftest import SIM_TASKS, flat_state
+
+import task_defs
+
+
+@pytest.mark.parametrize("task", SIM_TASKS)
+def test_gymnasium_env_checker(task):
+    from gymnasium.utils.env_checker import check_env
+    from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
+
+    env = CPUGymWrapper(task_defs.task_class(task)(obs_mode="state", sim_backend="physx_cpu"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        check_env(env, skip_render_check=True)
+    env.close()
+
+
+@pytest.mark.parametrize("task", SIM_TASKS)
+def test_same_seed_same_initial_state(make_env, task):
+    env = make_env(task)
+    env.reset(seed=11, options={"variation": 1})
+    first = flat_state(env)
+    env.reset(seed=12, options={"variation": 1})
+    other = flat_state(env)
+    env.reset(seed=11, options={"variation": 1})
+    again = flat_state(env)
+    np.testing.assert_array_equal(first, again)
+    assert np.abs(first - other).max() > 1e-3
+
+
+@pytest.mark.parametrize("task", SIM_TASKS)
+def test_given_variation_matches_drawn_variation(make_env, task):
+    """A drawn variation and the same variation given explicitly give the same scene (replayability)."""
+    env = make_env(task)
+    env.reset(seed=5)
+    drawn, state = env.unwrapped.variation, flat_state(env)
+    env.reset(seed=5, options={"variation": drawn})
+    np.testing.assert_array_equal(state, flat_state(env))
+
+
+@pytest.mark.parametrize("task", SIM_TASKS)
+def test_success_false_at_reset_and_when_idle(make_env, task):
+    env = make_env(task)
+    for seed in range(3):
+        _, info = env.reset(seed=seed)
+        assert not bool(info["success"][0])
+        hold = env.unwrapped.agent.robot.get_qpos()[0, :7].numpy()
+        for _ in range(20):
+            _, _, _, _, info = env.step(np.concatenate([hold, [1.0]]).astype(np.float32))
+        assert not bool(info["success"][0])
+
+
+def test_variation_out_of_range_is_a_clear_error(make_env):
+    from polarnet_ms.sim.base_env import VariationError
+
+    with pytest.raises(VariationError, match="out of range 0..2"):
+        make_env("open_drawer").reset(seed=0, options={"variation": 3})
+
+
+def test_registry():
+    assert task_defs.TASKS == {"open_drawer": "OpenDrawer-v1", "push_buttons": "PushButtons-v1"}
+    assert task_defs.variation_count("open_drawer") == 3
+    assert task_defs.variation_count("push_buttons") == 50
+    with pytest.raises(task_defs.UnknownTaskError, match="available: open_drawer, push_buttons"):
+        task_defs.variation_count("open_jar")
+    with pytest.raises(ValueError):
+        task_defs.instructions("open_drawer", 3)
+
+
+def test_open_drawer_instructions_verbatim():
+    assert task_defs.instructions("open_drawer", 1) == [
+        "open the middle drawer", "grip the middle handle and pull the middle drawer open",
+        "slide the middle drawer open"]
+    assert [task_defs.instructions("open_drawer", v)[0] for v in range(3)] == [
+        "open the bottom drawer", "open the middle drawer", "open the top drawer"]
+
+
+def test_push_buttons_variations_follow_rlbench_order():
+    first = [task_defs.instructions("push_buttons", v)[0] for v in range(50)]
+    assert first[0] == "push the maroon button"
+    assert first[2] == "push the maroon button, then push the green button, then push the blue button"
+    assert first[47] == "push the maroon button, then push the green button, then push the white button"
+    assert first[49] == "push the maroon button, then push the blue button"
+    assert len(set(first)) == 19  # spec §3.1: 19 distinct first descriptions
+    assert task_defs.instructions("push_buttons", 5) == [
+        "push the maroon button, then push the green button, then push the navy button",
+        "press the maroon button, then press the green button, then press the navy button",
+        "push down the button with the maroon base, then the green one, then the navy one"]
+    thirds = [first[v].rsplit(" ", 2)[-2] for v in range(2, 48, 3)]
+    assert thirds == ["blue", "navy", "yellow", "cyan", "magenta", "silver", "gray", "orange", "olive",
+                      "purple", "teal", "azure", "violet", "rose", "black", "white"]
+
+
+def test_capture_contract(make_env):
+    """Four 128x128 cameras; depth in metres; back-projected points agree with the TCP and table."""
+    env = make_env("open_drawer")
+    env.reset(seed=0)
+    keystep = env.unwrapped.capture(1.0)
+    assert sorted(keystep.cameras) == ["front", "left_shoulder", "right_shoulder", "wrist"]
+    for frame in keystep.cameras.values():
+        assert frame.rgb.shape == (128, 128, 3) and frame.rgb.dtype == np.uint8
+        assert frame.depth.shape == (128, 128) and frame.depth.dtype == np.float32
+        assert 0.05 < np.median(frame.depth[frame.depth > 0]) < 5.0
+    # The front camera sees the table top: many back-projected points lie at z = 0.752.
+    xyz = keystep.cameras["front"].xyz.reshape(-1, 3)
+    assert np.mean(np.abs(xyz[:, 2] - 0.752) < 0.004) > 0.2
+    np.testing.assert_allclose(np.linalg.norm(keystep.tcp_pose[3:]), 1.0, atol=1e-6)
+    assert keystep.qpos.shape == (9,)
