@@ -112,3 +112,21 @@ def test_capture_contract(make_env):
     assert np.mean(np.abs(xyz[:, 2] - 0.752) < 0.004) > 0.2
     np.testing.assert_allclose(np.linalg.norm(keystep.tcp_pose[3:]), 1.0, atol=1e-6)
     assert keystep.qpos.shape == (9,)
+
+
+def test_back_projected_points_match_the_renderer(make_env):
+    """CameraFrame.xyz (from depth, intrinsics, cam2world) equals SAPIEN's own position buffer to 1 mm."""
+    env = make_env("open_drawer")
+    env.reset(seed=0)
+    base = env.unwrapped
+    keystep = base.capture(1.0)
+    for name in ("front", "wrist"):
+        sensor = base._sensors[name]
+        position = sensor.get_obs(rgb=False, depth=False, position=True, segmentation=False)["position"]
+        gl = position[0].numpy().astype(np.float64) / 1000.0  # OpenGL camera frame, stored in mm
+        cam2world_gl = sensor.get_params()["cam2world_gl"][0].numpy()
+        world = gl @ cam2world_gl[:3, :3].T + cam2world_gl[:3, 3]
+        frame = keystep.cameras[name]
+        hit = frame.depth > 0
+        assert hit.mean() > 0.5
+        assert np.abs(world - frame.xyz)[hit].max() < 1.5e-3
