@@ -11,7 +11,7 @@ optional features of ``polarnet_ms.data.pointcloud`` (rgb, normal, height).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import torch
 import torch.nn as nn
@@ -69,7 +69,3 @@ def build_polarnet(width: int = 64, num_layers: int = 2, **kwargs) -> PolarNet:
     """PolarNet with PointNeXt-S width ``width`` and ``num_layers`` transformer layers; other fields of
     PolarNetConfig as keywords (in_channels, text_dim, ...)."""
     return PolarNet(PolarNetConfig(width=width, num_layers=num_layers, **kwargs))
-
-
-def config_dict(model: PolarNet) -> dict:
-    return asdict(model.cfg)
