@@ -21,7 +21,6 @@ import torch
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
-from mani_skill.utils.building.ground import build_ground
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.types import SimConfig
 
@@ -153,8 +152,18 @@ class RLBenchEnv(BaseEnv):
             base_color=[0.55, 0.42, 0.32, 1.0]))
         builder.initial_pose = sapien.Pose()
         self.table = builder.build_static(name="table")
-        self.ground = build_ground(self.scene, altitude=0.0)
+        self.ground = self._build_floor()
         self.load_task()
+
+    def _build_floor(self):
+        """A collision plane and a plain 12-triangle visual slab (ManiSkill's textured 100 m grid
+        has 20 k triangles: more than the robot, and rebuilt at every reset)."""
+        builder = self.scene.create_actor_builder()
+        builder.add_plane_collision(sapien.Pose(q=[0.7071068, 0, -0.7071068, 0]))  # normal +z
+        builder.add_box_visual(sapien.Pose(p=[0, 0, -0.01]), [10.0, 10.0, 0.01],
+                               material=sapien.render.RenderMaterial(base_color=[0.45, 0.47, 0.50, 1.0]))
+        builder.initial_pose = sapien.Pose()
+        return builder.build_static(name="floor")
 
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         seed = int(self._episode_seed[0])
