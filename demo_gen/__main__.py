@@ -18,6 +18,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--seed-start", type=int, default=0, help="first episode seed (default 0)")
     p.add_argument("--out", type=Path, default=Path("data/demos"), help="output directory (default data/demos)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel worker processes (default: all cores)")
+    p.add_argument("--backend", choices=("process", "ray"), default="process",
+                   help="local worker processes, or Ray tasks (a local Ray instance unless --ray-address)")
+    p.add_argument("--ray-address", default=None, help="address of a running Ray cluster (with --backend ray)")
     p.add_argument("--variation", default="all",
                    help="variation index, or 'all' to draw each episode's variation from its seed (default)")
     return p.parse_args(argv)
@@ -26,7 +29,8 @@ def parse_args(argv=None) -> argparse.Namespace:
 def main(argv=None) -> int:
     args = parse_args(argv)
     import task_defs
-    from demo_gen.generate import GenerationError, TaskJob, make_pool, run_task, summary_line
+    from demo_gen.generate import GenerationError, TaskJob, run_task, summary_line
+    from polarnet_ms.parallel import make_executor
     from polarnet_ms.sim.render import RendererError, check_renderer
 
     try:
@@ -46,7 +50,7 @@ def main(argv=None) -> int:
                     raise GenerationError(f"--variation {variation} out of range for {name} (0..{count - 1})")
         check_renderer()
         jobs = [TaskJob(n, args.episodes, args.seed_start, variation, args.out / n) for n in names]
-        with make_pool(args.workers) as pool:
+        with make_executor(args.backend, args.workers, args.ray_address) as pool:
             for job in jobs:
                 summary = run_task(job, pool, args.workers)
                 print(summary_line(summary))

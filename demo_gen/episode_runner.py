@@ -11,7 +11,7 @@ import torch
 from polarnet_ms.data.dataset import EpisodeRecord
 from polarnet_ms.data.episode import Episode
 from polarnet_ms.data.keysteps import discover_keysteps, match_waypoints
-from polarnet_ms.planning.executor import ArmExecutor, PlanningError
+from polarnet_ms.planning.executor import ArmExecutor, PlanningError, planner_rng
 from polarnet_ms.sim.spawn import BoundaryError
 
 from .recorder import TrajectoryRecorder
@@ -29,11 +29,6 @@ class DemoResult:
     stats: dict = field(default_factory=dict)
 
 
-def planner_seed(seed: int) -> np.random.Generator:
-    """The planner's generator for an episode: derived from the seed, independent of the scene draws."""
-    return np.random.default_rng([seed, 2])
-
-
 def run_demo(env: TrajectoryRecorder, task: str, seed: int, variation: int | None) -> DemoResult:
     base = env.unwrapped
     t0 = time.perf_counter()
@@ -41,7 +36,7 @@ def run_demo(env: TrajectoryRecorder, task: str, seed: int, variation: int | Non
         env.reset(seed=seed, options={} if variation is None else {"variation": variation})
     except BoundaryError:
         return DemoResult(seed, -1 if variation is None else variation, False, "spawn_boundary")
-    executor = ArmExecutor(env, planner_seed(seed))
+    executor = ArmExecutor(env, planner_rng(seed))
     waypoint_frames, motion_ends, settled_frames, names, planning_ms, planners = [], [], [], [], 0.0, []
     # RLBench's arm tracks its path exactly and it records no frames while the gripper actuates;
     # our PD-driven arm settles for a few steps at each goal. Both kinds of frames are hidden from

@@ -13,9 +13,8 @@ import json
 import os
 import time
 from collections import Counter
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Executor, wait
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 
 from tqdm import tqdm
@@ -138,7 +137,7 @@ def _summary(job: TaskJob, rows: list[dict], kept: int, wall_s: float, workers: 
     )
 
 
-def run_task(job: TaskJob, pool: ProcessPoolExecutor, workers: int) -> dict:
+def run_task(job: TaskJob, pool: Executor, workers: int) -> dict:
     rows, kept = _prepare(job)
     log = (job.parts_dir / "attempts.jsonl").open("a")
     attempted = {r["seed"] for r in rows}
@@ -179,10 +178,6 @@ def run_task(job: TaskJob, pool: ProcessPoolExecutor, workers: int) -> dict:
     summary = _summary(job, rows, total, time.perf_counter() - start, workers)
     (job.task_dir / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
-
-
-def make_pool(workers: int) -> ProcessPoolExecutor:
-    return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
 
 
 def summary_line(s: dict) -> str:

@@ -30,6 +30,24 @@ def make_env():
         env.close()
 
 
+def run_module(module: str, *args, timeout=900):
+    """Run ``python -m module args`` as a user would; returns the CompletedProcess."""
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", module, *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.fixture(scope="session")
+def small_dataset(tmp_path_factory):
+    """3 real demos each of open_drawer and push_buttons, made once per session with 2 workers."""
+    out = tmp_path_factory.mktemp("demos")
+    run = run_module("demo_gen", "--task", "open_drawer,push_buttons", "--episodes", 3, "--out", out, "--workers", 2)
+    assert run.returncode == 0, run.stderr
+    return out
+
+
 def flat_state(env) -> np.ndarray:
     def leaves(tree):
         if isinstance(tree, dict):

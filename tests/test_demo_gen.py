@@ -6,22 +6,14 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import run_module
 
 import task_defs
 from polarnet_ms.data.dataset import DemoDataset
 
 
-def demo_gen(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "demo_gen", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout)
-
-
-@pytest.fixture(scope="module")
-def small_dataset(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demos")
-    run = demo_gen("--task", "open_drawer,push_buttons", "--episodes", 3, "--out", out, "--workers", 2)
-    assert run.returncode == 0, run.stderr
-    return out
+def demo_gen(*args):
+    return run_module("demo_gen", *args)
 
 
 def test_dataset_contents(small_dataset):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from model_fixtures import make_episode
+from polarnet_ms.data.dataset import DemoDataset
 from polarnet_ms import train
 from polarnet_ms.data.cache import build_cache
 from polarnet_ms.data.pointcloud import PointCloudConfig
@@ -14,16 +14,18 @@ TINY = ["--npoints", "512", "--width", "16", "--num-layers", "1", "--batch-episo
 
 
 @pytest.fixture(scope="module")
-def data(tmp_path_factory):
+def data(tmp_path_factory, small_dataset):
+    """Real keysteps: 2 open_drawer demos from demo_gen (3 training keysteps each)."""
     root = tmp_path_factory.mktemp("data")
-    eps = [make_episode(s, res=48) for s in range(2)]
-    cache = build_cache(eps, "pick_red_block", root / "cache", PointCloudConfig(npoints=512))
+    demos = DemoDataset(small_dataset / "open_drawer")
+    eps = [demos[i] for i in range(2)]
+    cache = build_cache(eps, "open_drawer", root / "cache", PointCloudConfig(npoints=512))
     return root, eps, cache
 
 
 @pytest.fixture(scope="module")
 def overfit(data):
-    """240 steps on 2 episodes (8 keysteps) -- trained once, shared by the tests below."""
+    """240 steps on 2 real episodes (6 training keysteps) -- trained once, shared by the tests below."""
     root, eps, cache = data
     rc = train.main(["--datasets", str(cache), "--out", str(root / "run"), *TINY, "--num-steps", "240",
                      "--warmup-steps", "10", "--lr", "3e-3", "--save-every", "100", "--log-every", "20"])
@@ -58,8 +60,8 @@ def test_overfits_training_keysteps(overfit, data):
     errors = [np.linalg.norm(policy.act(ep.keysteps[k], ep.instructions[0], k)[:3] - ep.actions()[k, :3])
               for ep in eps for k in range(len(ep.keysteps) - 1)]
     assert max(errors) < 0.02, errors
-    opens = [policy.act(ep.keysteps[k], ep.instructions[0], k)[7] for ep in eps for k in range(4)]
-    assert opens == [ep.actions()[k, 7] for ep in eps for k in range(4)]
+    opens = [policy.act(ep.keysteps[k], ep.instructions[0], k)[7] for ep in eps for k in range(3)]
+    assert opens == [ep.actions()[k, 7] for ep in eps for k in range(3)]
     assert (overfit.parent / "tb").is_dir()
 
 
@@ -74,7 +76,7 @@ def test_checkpoint_round_trip_and_action_format(overfit, data):
     assert np.linalg.norm(out_a[3:7]) == pytest.approx(1.0, abs=1e-6)
     ck = torch.load(overfit, weights_only=False)
     assert ck["step"] == 240 and ck["schema"] == train.CHECKPOINT_SCHEMA and ck["versions"]["torch"]
-    assert ck["model_config"]["text_dim"] == 384 and ck["tasks"] == ["pick_red_block"]
+    assert ck["model_config"]["text_dim"] == 384 and ck["tasks"] == ["open_drawer"]
 
 
 def test_resume_continues_from_checkpoint(data, tmp_path):

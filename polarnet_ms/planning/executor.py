@@ -27,6 +27,11 @@ GRIPPER_STEPS = 12             # control steps for a gripper actuation (fingers 
 RELEASE_STEPS = 10             # RLBench: 10 extra physics steps after opening so objects drop
 
 
+def planner_rng(seed: int) -> np.random.Generator:
+    """The planner's generator for an episode: derived from its seed, independent of the scene draws."""
+    return np.random.default_rng([seed, 2])
+
+
 class PlanningError(RuntimeError):
     """No path to a requested pose; ``reason`` is one of ik, collision_ik, plan, linear."""
 

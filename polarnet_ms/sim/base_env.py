@@ -216,6 +216,19 @@ class RLBenchEnv(BaseEnv):
     def compute_sparse_reward(self, obs, action, info):
         return info["success"].float()
 
+    def perturb_static_cameras(self, rng: np.random.Generator, factor: float) -> None:
+        """PolarNet's robustness test: shift each static camera by up to +-``factor`` cm per axis and
+        turn it by up to +-5*``factor`` degrees about each of its axes (the wrist camera is untouched).
+        Poses come fresh from the config at every reset, so perturbations never accumulate."""
+        from scipy.spatial.transform import Rotation
+
+        for name in STATIC_CAMERAS:
+            camera = self._sensors[name].camera
+            pose = camera.get_local_pose().sp
+            shift = rng.uniform(-factor, factor, 3) * 0.01
+            x, y, z, w = Rotation.from_euler("xyz", rng.uniform(-5 * factor, 5 * factor, 3), degrees=True).as_quat()
+            camera.set_local_pose(sapien.Pose(p=pose.p + shift, q=pose.q) * sapien.Pose(q=[w, x, y, z]))
+
     # ----- observations --------------------------------------------------------------------
     def gripper_open_amount(self) -> float:
         """Mean finger opening in [0, 1] (1 = fully open, 0.04 m per finger)."""

@@ -1,0 +1,231 @@
+"""python -m eval.mtmv --ckpt CKPT — multi-task multi-variation evaluation on a CPU.
+
+CKPT is a PolarNet checkpoint, ``expert`` (the scripted expert through the same harness: the upper
+bound) or ``noop`` (the gripper stays put: the floor). Each task runs ``--episodes`` episodes with
+seeds ``--seed + i``; each episode's variation is drawn from its seed over all variations. Test seeds
+start at 1,000,000 by default, disjoint from demo_gen's (0 upward, a few hundred per task).
+Results are appended to OUT/results.jsonl as episodes finish (an interrupted run resumes); the report
+is OUT/report.json, report.md and report.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, wait
+from dataclasses import asdict
+from pathlib import Path
+
+TEST_SEED_START = 1_000_000
+ALL_CAMERAS = ("left_shoulder", "right_shoulder", "wrist", "front")
+
+
+class EvalError(RuntimeError):
+    """Bad input; printed as one line."""
+
+
+# ----- worker side --------------------------------------------------------------------------------
+_CACHE: dict = {}
+
+
+def _env(task: str, video: bool):
+    key = ("env", task, video)
+    if key not in _CACHE:
+        import gymnasium as gym
+
+        import task_defs
+        from demo_gen.generate import ENV_KWARGS
+
+        env = gym.make(task_defs.env_id(task), **ENV_KWARGS)
+        if video:
+            from eval.video import FrameRecorder
+
+            env = FrameRecorder(env)
+        _CACHE[key] = env
+    return _CACHE[key]
+
+
+def _agent(spec: str, cameras):
+    key = ("agent", spec, cameras)
+    if key not in _CACHE:
+        from eval.agents import make_agent
+
+        _CACHE[key] = make_agent(spec, cameras)
+    return _CACHE[key]
+
+
+def evaluate_one(spec: str, task: str, index: int, seed: int, cfg: dict, cameras: list | None,
+                 video_dir: str | None) -> dict:
+    """Run one episode in this worker. ``cameras``: the --cameras override, or None (the agent's own)."""
+    from eval.harness import EpisodeConfig, run_episode
+
+    try:
+        env = _env(task, video_dir is not None)
+        agent = _agent(spec, tuple(cameras) if cameras else None)
+        used = tuple(cameras) if cameras else getattr(agent, "cameras", ALL_CAMERAS)
+        row = run_episode(env, agent, task, seed, EpisodeConfig(**cfg, cameras=used))
+        if video_dir is not None:
+            env.write(Path(video_dir) / f"{task}_{index:03d}.mp4")
+    except Exception as exc:  # noqa: BLE001 - one crashing episode is a recorded failure, not a dead run
+        row = dict(task=task, seed=seed, variation=None, success=False, reason=f"error:{type(exc).__name__}: {exc}",
+                   keysteps=0, collision_retries=0, move_retries=0, wall_s=0.0,
+                   time_s=dict(policy=0.0, planning=0.0, simulation=0.0, rendering=0.0))
+    return dict(row, index=index)
+
+
+# ----- orchestration --------------------------------------------------------------------------------
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m eval.mtmv", description=__doc__.splitlines()[0])
+    p.add_argument("--ckpt", required=True, help="PolarNet checkpoint, 'expert' or 'noop'")
+    p.add_argument("--tasks", default="all", help="comma-separated task names or 'all'")
+    p.add_argument("--episodes", type=int, default=25, help="episodes per task (default 25)")
+    p.add_argument("--seed", type=int, default=TEST_SEED_START, help=f"first test seed (default {TEST_SEED_START})")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel workers (default: all cores)")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default runs/eval/<ckpt name>)")
+    p.add_argument("--max-steps", type=int, default=25, help="keysteps per episode (default 25)")
+    p.add_argument("--max-tries", type=int, default=10, help="move attempts per step while > 5 cm off (default 10)")
+    p.add_argument("--cameras", default=None, help=f"camera subset, comma-separated from {','.join(ALL_CAMERAS)}")
+    p.add_argument("--camera-perturb", type=float, default=0.0, help="perturbation factor F: +-F cm, +-5F deg")
+    p.add_argument("--instruction", choices=("random", "first"), default="random",
+                   help="a random paraphrase per episode (PolarNet) or the first template (PerAct)")
+    p.add_argument("--video", action="store_true", help="write an mp4 per episode under OUT/videos")
+    p.add_argument("--backend", choices=("process", "ray"), default="process")
+    p.add_argument("--ray-address", default=None, help="a running Ray cluster (with --backend ray)")
+    return p.parse_args(argv)
+
+
+def _validate(args) -> tuple[list[str], list[str] | None, Path]:
+    import task_defs
+
+    tasks = sorted(task_defs.TASKS) if args.tasks == "all" else [t.strip() for t in args.tasks.split(",") if t.strip()]
+    for t in tasks:
+        task_defs.task_class(t)
+    if args.episodes < 1 or args.workers < 1 or args.max_steps < 1 or args.max_tries < 1:
+        raise EvalError("--episodes, --workers, --max-steps and --max-tries must be >= 1")
+    cameras = None
+    if args.cameras:
+        cameras = [c.strip() for c in args.cameras.split(",") if c.strip()]
+        unknown = sorted(set(cameras) - set(ALL_CAMERAS))
+        if unknown or not cameras:
+            raise EvalError(f"--cameras {args.cameras!r}: choose from {', '.join(ALL_CAMERAS)}")
+    if args.ckpt not in ("expert", "noop"):
+        from polarnet_ms.train import TrainError, load_checkpoint
+
+        try:
+            ckpt = load_checkpoint(args.ckpt)
+        except TrainError as exc:
+            raise EvalError(str(exc)) from None
+        missing = sorted(set(ckpt["tasks"]) - set(task_defs.TASKS))
+        if len(set(ckpt["tasks"])) > 1 and missing:
+            raise EvalError(f"checkpoint {args.ckpt} knows tasks this suite lacks: {', '.join(missing)}")
+    out = args.out or Path("runs/eval") / (args.ckpt if args.ckpt in ("expert", "noop") else Path(args.ckpt).parent.name or "ckpt")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write_test"
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError as exc:
+        raise EvalError(f"cannot write to {out} ({exc.strerror}); choose another --out") from None
+    return tasks, cameras, out
+
+
+def _read_rows(path: Path) -> list[dict]:
+    """Rows of a results file; a torn last line (a crash mid-write) is dropped and the file rewritten."""
+    if not path.exists():
+        return []
+    rows, lines = [], path.read_text().splitlines()
+    for line in lines:
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            break
+    if len(rows) != len([ln for ln in lines if ln.strip()]):
+        path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    return rows
+
+
+def run(args) -> dict:
+    from tqdm import tqdm
+
+    from eval.harness import EpisodeConfig
+    from eval.report import markdown, write_report
+    from polarnet_ms.parallel import make_executor
+    from polarnet_ms.provenance import provenance
+
+    tasks, cameras, out = _validate(args)
+    cfg = dict(max_steps=args.max_steps, max_tries=args.max_tries, camera_perturb=args.camera_perturb,
+               instruction=args.instruction)
+    settings = dict(agent=args.ckpt, seed=args.seed, cameras=cameras, **cfg)
+    config_path = out / "config.json"
+    if config_path.exists():
+        previous = json.loads(config_path.read_text())
+        if previous != settings:
+            changed = sorted(k for k in settings if previous.get(k) != settings[k])
+            raise EvalError(f"{out} holds an evaluation with other settings ({', '.join(changed)}); use another --out")
+    else:
+        config_path.write_text(json.dumps(settings, indent=1))
+    results = out / "results.jsonl"
+    rows = _read_rows(results)
+    done = {(r["task"], r["index"]) for r in rows}
+    pending = [(t, i) for t in tasks for i in range(args.episodes) if (t, i) not in done]
+    video_dir = None
+    if args.video:
+        video_dir = str(out / "videos")
+        Path(video_dir).mkdir(exist_ok=True)
+    start = time.perf_counter()
+    bar = tqdm(total=len(tasks) * args.episodes, initial=len(tasks) * args.episodes - len(pending), unit="episode",
+               desc="eval", dynamic_ncols=True)
+    with make_executor(args.backend, args.workers, args.ray_address) as pool, results.open("a") as log:
+        queue = list(pending)
+        in_flight = {}
+        while queue or in_flight:
+            while queue and len(in_flight) < 2 * args.workers:
+                task, index = queue.pop(0)
+                in_flight[pool.submit(evaluate_one, args.ckpt, task, index, args.seed + index, cfg, cameras,
+                                      video_dir)] = (task, index)
+            finished, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+            for future in finished:
+                in_flight.pop(future)
+                row = future.result()
+                rows.append(row)
+                log.write(json.dumps(row) + "\n")
+                log.flush()
+                os.fsync(log.fileno())
+                bar.update(1)
+                mine = [r for r in rows if r["task"] == row["task"]]
+                bar.set_postfix(task=row["task"], success=f"{sum(r['success'] for r in mine)}/{len(mine)}")
+    bar.close()
+    order = {t: k for k, t in enumerate(tasks)}
+    rows = sorted((r for r in rows if r["task"] in order and r["index"] < args.episodes),
+                  key=lambda r: (order[r["task"]], r["index"]))
+    meta = dict(config=dict(settings, tasks=tasks, episodes=args.episodes, workers=args.workers, backend=args.backend,
+                            episode=asdict(EpisodeConfig(**cfg))),
+                wall_s_this_run=time.perf_counter() - start, provenance=provenance())
+    report = write_report(out, rows, tasks, meta)
+    print(markdown(report, f"{args.ckpt}: {report['episodes']} episodes"))
+    print(f"report: {out / 'report.json'}, {out / 'report.md'}, {out / 'report.png'}")
+    return report
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    import task_defs
+    from polarnet_ms.sim.render import RendererError, check_renderer
+
+    try:
+        check_renderer()
+        run(args)
+    except (EvalError, RendererError, task_defs.UnknownTaskError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted: finished episodes are kept; run the same command again to resume", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,84 @@
+"""Turn per-episode results into the report: JSON, a Markdown table and a bar chart."""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval for a success rate (sensible at 0 % and 100 % too)."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+
+
+def summarise(rows: list[dict], tasks: list[str]) -> dict:
+    per_task = {}
+    for task in tasks:
+        mine = [r for r in rows if r["task"] == task]
+        wins = sum(r["success"] for r in mine)
+        time_s = {k: float(np.mean([r["time_s"][k] for r in mine])) for k in ("policy", "planning", "simulation", "rendering")} if mine else {}
+        per_task[task] = dict(
+            n=len(mine), successes=wins, success_rate=wins / len(mine) if mine else 0.0,
+            ci95=wilson_interval(wins, len(mine)),
+            failures_by_reason=dict(Counter(r["reason"] for r in mine if not r["success"])),
+            mean_keysteps=float(np.mean([r["keysteps"] for r in mine])) if mine else 0.0,
+            collision_retries=sum(r["collision_retries"] for r in mine),
+            mean_episode_s=float(np.mean([r["wall_s"] for r in mine])) if mine else 0.0,
+            mean_time_s=time_s)
+    rates = [v["success_rate"] for v in per_task.values()]
+    return dict(per_task=per_task, mean_success_rate=float(np.mean(rates)) if rates else 0.0,
+                episodes=len(rows))
+
+
+def markdown(report: dict, title: str) -> str:
+    lines = [f"# {title}", "", "| task | success | 95% CI | n | failures |", "|---|---|---|---|---|"]
+    for task, v in report["per_task"].items():
+        lo, hi = v["ci95"]
+        fails = ", ".join(f"{k} {n}" for k, n in sorted(v["failures_by_reason"].items())) or "-"
+        lines.append(f"| {task} | {100 * v['success_rate']:.1f}% | {100 * lo:.0f}–{100 * hi:.0f}% | {v['n']} | {fails} |")
+    lines.append(f"| **mean** | **{100 * report['mean_success_rate']:.1f}%** | | {report['episodes']} | |")
+    return "\n".join(lines) + "\n"
+
+
+def bar_chart(report: dict, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(report["per_task"])
+    rates = np.array([report["per_task"][t]["success_rate"] for t in tasks]) * 100
+    lo = rates - np.array([report["per_task"][t]["ci95"][0] for t in tasks]) * 100
+    hi = np.array([report["per_task"][t]["ci95"][1] for t in tasks]) * 100 - rates
+    fig, ax = plt.subplots(figsize=(max(4, 0.6 * len(tasks) + 2), 3.5))
+    ax.bar(tasks, rates, yerr=np.clip([lo, hi], 0, None), capsize=3, color="#4c78a8")
+    ax.axhline(report["mean_success_rate"] * 100, color="#e45756", linestyle="--", label="mean")
+    ax.set_ylim(0, 105)
+    ax.set_ylabel("success rate (%)")
+    ax.set_title(title, fontsize=10)
+    ax.legend(loc="lower right", fontsize=8)
+    plt.setp(ax.get_xticklabels(), rotation=30, ha="right", fontsize=8)
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def write_report(out: Path, rows: list[dict], tasks: list[str], meta: dict) -> dict:
+    report = dict(summarise(rows, tasks), run=meta)
+    title = f"{meta['config']['agent']}: {report['episodes']} episodes"
+    for name, text in (("report.json", json.dumps(report, indent=1)), ("report.md", markdown(report, title))):
+        tmp = out / f".{name}.tmp"
+        tmp.write_text(text)
+        tmp.replace(out / name)
+    bar_chart(report, out / "report.png", title)
+    return report

@@ -1,0 +1,42 @@
+"""Optional episode videos: the front camera every few control steps, written as mp4."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+
+class FrameRecorder(gym.Wrapper):
+    def __init__(self, env, camera: str = "front", every: int = 2):
+        super().__init__(env)
+        self.camera, self.every, self.frames, self._count = camera, every, [], 0
+
+    def _grab(self):
+        base = self.env.unwrapped
+        base.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+        sensor = base._sensors[self.camera]
+        sensor.capture()
+        self.frames.append(sensor.get_obs(rgb=True, depth=False, position=False, segmentation=False)["rgb"][0].cpu().numpy())
+
+    def reset(self, **kwargs):
+        out = self.env.reset(**kwargs)
+        self.frames, self._count = [], 0
+        self._grab()
+        return out
+
+    def step(self, action):
+        out = self.env.step(action)
+        self._count += 1
+        if self._count % self.every == 0:
+            self._grab()
+        return out
+
+    def write(self, path: Path, fps: int = 10) -> None:
+        import imageio.v2 as imageio
+
+        frames = [np.kron(f, np.ones((2, 2, 1), dtype=np.uint8)) for f in self.frames]  # 256 x 256
+        tmp = path.with_name(f".{path.name}.tmp.mp4")
+        imageio.mimwrite(tmp, frames, fps=fps, macro_block_size=16)
+        tmp.replace(path)

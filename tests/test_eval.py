@@ -1,0 +1,110 @@
+"""python -m eval.mtmv: expert vs noop, resume, worker-count and backend independence, bad input."""
+
+import json
+
+import pytest
+import torch
+from conftest import run_module
+
+from polarnet_ms import train
+
+KEYS = ("task", "index", "seed", "variation", "success", "reason", "keysteps", "collision_retries")
+
+
+def mtmv(*args):
+    return run_module("eval.mtmv", *args)
+
+
+def rows(out):
+    return sorted(({k: r[k] for k in KEYS} for r in map(json.loads, (out / "results.jsonl").read_text().splitlines())),
+                  key=lambda r: (r["task"], r["index"]))
+
+
+def per_task(out):
+    report = json.loads((out / "report.json").read_text())
+    return {t: {k: v[k] for k in ("n", "successes", "success_rate", "failures_by_reason")}
+            for t, v in report["per_task"].items()}
+
+
+@pytest.fixture(scope="module")
+def expert_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("eval") / "expert"
+    run = mtmv("--ckpt", "expert", "--episodes", 4, "--workers", 2, "--out", out)
+    assert run.returncode == 0, run.stderr[-3000:]
+    return out
+
+
+def test_expert_beats_noop_on_every_task(expert_run, tmp_path):
+    run = mtmv("--ckpt", "noop", "--episodes", 4, "--workers", 2, "--out", tmp_path / "noop")
+    assert run.returncode == 0, run.stderr[-3000:]
+    expert, noop = per_task(expert_run), per_task(tmp_path / "noop")
+    assert set(expert) == set(noop) == {"open_drawer", "push_buttons"}
+    for task in expert:
+        assert expert[task]["success_rate"] >= 0.75
+        assert noop[task]["success_rate"] == 0.0 and noop[task]["failures_by_reason"] == {"max_steps": 4}
+    for name in ("report.json", "report.md", "report.png"):
+        assert (expert_run / name).stat().st_size > 0
+    assert "| open_drawer |" in (expert_run / "report.md").read_text()
+    report = json.loads((expert_run / "report.json").read_text())
+    assert report["run"]["provenance"]["versions"]["sapien"] == "3.0.3"
+    lo, hi = report["per_task"]["open_drawer"]["ci95"]
+    assert 0.0 <= lo <= report["per_task"]["open_drawer"]["success_rate"] <= hi <= 1.0
+
+
+def test_resumed_run_gives_the_same_report(expert_run, tmp_path):
+    out = tmp_path / "resumed"
+    out.mkdir()
+    (out / "config.json").write_text((expert_run / "config.json").read_text())
+    lines = (expert_run / "results.jsonl").read_text().splitlines()
+    (out / "results.jsonl").write_text("\n".join(lines[:3]) + "\n" + lines[3][:40])  # torn last line
+    run = mtmv("--ckpt", "expert", "--episodes", 4, "--workers", 2, "--out", out)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert rows(out) == rows(expert_run)
+    assert per_task(out) == per_task(expert_run)
+
+
+def test_results_identical_across_workers_and_backends(expert_run, tmp_path):
+    run = mtmv("--ckpt", "expert", "--episodes", 4, "--workers", 1, "--out", tmp_path / "one")
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert rows(tmp_path / "one") == rows(expert_run)
+    run = mtmv("--ckpt", "expert", "--tasks", "push_buttons", "--episodes", 4, "--workers", 2,
+               "--backend", "ray", "--out", tmp_path / "ray")
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert rows(tmp_path / "ray") == [r for r in rows(expert_run) if r["task"] == "push_buttons"]
+
+
+def test_polarnet_checkpoint_runs_through_the_harness(small_dataset, tmp_path):
+    ckpt_dir = tmp_path / "run"
+    assert train.main(["--datasets", str(small_dataset / "push_buttons"), "--out", str(ckpt_dir), "--npoints", "512",
+                       "--width", "16", "--num-layers", "1", "--batch-episodes", "2", "--num-steps", "2",
+                       "--warmup-steps", "1", "--cache-root", str(tmp_path / "cache")]) == 0
+    out = tmp_path / "eval"
+    run = mtmv("--ckpt", ckpt_dir / "last.pt", "--tasks", "push_buttons", "--episodes", 2, "--workers", 2,
+               "--max-steps", 3, "--cameras", "front,wrist", "--camera-perturb", 1, "--out", out, "--video")
+    assert run.returncode == 0, run.stderr[-3000:]
+    results = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert len(results) == 2 and all(not r["reason"].startswith("error") for r in results), results
+    assert all(r["time_s"]["policy"] > 0 and r["time_s"]["rendering"] > 0 for r in results)
+    assert len(list((out / "videos").glob("*.mp4"))) == 2
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--ckpt", "missing.pt"], "checkpoint missing.pt not found"),
+    (["--ckpt", "expert", "--tasks", "open_jar"], "unknown task 'open_jar'"),
+    (["--ckpt", "expert", "--cameras", "overhead"], "choose from left_shoulder"),
+    (["--ckpt", "expert", "--out", "/proc/polarnet_eval"], "cannot write to /proc/polarnet_eval"),
+])
+def test_bad_input_is_a_one_line_error(args, message):
+    run = mtmv(*args)
+    assert run.returncode == 2 and "Traceback" not in run.stderr
+    assert run.stderr.strip().count("\n") == 0 and message in run.stderr
+
+
+def test_incompatible_checkpoint_and_changed_settings_are_refused(expert_run, tmp_path):
+    torch.save({"schema": 999}, tmp_path / "future.pt")
+    run = mtmv("--ckpt", tmp_path / "future.pt")
+    assert run.returncode == 2 and "schema 999" in run.stderr
+    before = (expert_run / "results.jsonl").read_text()
+    run = mtmv("--ckpt", "expert", "--episodes", 4, "--max-steps", 5, "--out", expert_run)
+    assert run.returncode == 2 and "other settings (max_steps)" in run.stderr
+    assert (expert_run / "results.jsonl").read_text() == before
