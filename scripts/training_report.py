@@ -1,0 +1,90 @@
+"""Training report: the loss curve (PNG) and position/rotation/open errors on held-out demos.
+
+  .venv/bin/python scripts/training_report.py --run runs/od_single --heldout data/od_heldout/open_drawer \
+      --png docs/training_open_drawer.png
+
+Errors compare the policy's prediction at keystep k with the demo's keystep k+1 (its training target),
+for every keystep of every held-out demo: position error in cm, rotation error in degrees (geodesic,
+sign-symmetric), and open-state accuracy. Prints JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def loss_curves(tb_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(tb_dir))
+    acc.Reload()
+    return {tag: (np.array([e.step for e in acc.Scalars(tag)]), np.array([e.value for e in acc.Scalars(tag)]))
+            for tag in acc.Tags()["scalars"] if tag.startswith("loss/")}
+
+
+def plot(curves: dict, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for tag, (steps, values) in sorted(curves.items()):
+        ax.plot(steps, values, label=tag.split("/", 1)[1])
+    ax.set_yscale("log")
+    ax.set_xlabel("training step")
+    ax.set_ylabel("loss")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def heldout_errors(ckpt: Path, heldout: Path) -> dict:
+    from polarnet_ms.data.dataset import DemoDataset
+    from polarnet_ms.policy import PolarNetPolicy
+
+    policy = PolarNetPolicy.from_checkpoint(str(ckpt))
+    ds = DemoDataset(heldout)
+    pos, rot, opened = [], [], []
+    for i in range(len(ds)):
+        ep = ds[i]
+        targets = ep.actions()
+        for k, target in enumerate(targets):
+            pred = policy.act(ep.keysteps[k], ep.instructions[0], k, task=ep.task)
+            pos.append(np.linalg.norm(pred[:3] - target[:3]) * 100)
+            dot = abs(float(np.dot(pred[3:7], target[3:7]) / np.linalg.norm(target[3:7])))
+            rot.append(np.degrees(2 * np.arccos(min(1.0, dot))))
+            opened.append(pred[7] == target[7])
+    return dict(episodes=len(ds), keysteps=len(pos),
+                position_cm=dict(mean=float(np.mean(pos)), median=float(np.median(pos)), p90=float(np.percentile(pos, 90))),
+                rotation_deg=dict(mean=float(np.mean(rot)), median=float(np.median(rot)), p90=float(np.percentile(rot, 90))),
+                open_accuracy=float(np.mean(opened)))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--run", type=Path, required=True, help="training output directory (last.pt, tb/)")
+    p.add_argument("--heldout", type=Path, required=True, help="held-out dataset directory DIR/<task>")
+    p.add_argument("--png", type=Path, default=None)
+    args = p.parse_args()
+    import torch
+
+    ck = torch.load(args.run / "last.pt", map_location="cpu", weights_only=False)
+    curves = loss_curves(args.run / "tb")
+    if args.png:
+        plot(curves, args.png, f"PolarNet width {ck['model_config']['width']}, {ck['step']} steps, tasks {ck['tasks']}")
+    final = {tag: float(values[-5:].mean()) for tag, (_, values) in curves.items()}
+    print(json.dumps(dict(step=ck["step"], final_train_loss=final, heldout=heldout_errors(args.run / "last.pt", args.heldout),
+                          train_config={k: ck["train_config"][k] for k in ("width", "batch_episodes", "num_steps", "lr", "npoints")}),
+                     indent=1))
+
+
+if __name__ == "__main__":
+    main()
