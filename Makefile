@@ -1,6 +1,6 @@
 # The two commands of the README: `make demo` (the main job) and `make test`. Both set up first.
 PY := .venv/bin/python
-OUT ?= data/demos
+OUT ?= runs/pipeline
 
 .PHONY: setup demo test test-slow bench
 
@@ -8,7 +8,7 @@ setup:
 	@bash scripts/setup.sh
 
 demo: setup
-	$(PY) -m demo_gen --task open_drawer,push_buttons --episodes 10 --out $(OUT)
+	$(PY) scripts/pipeline.py --out $(OUT)
 
 test: setup
 	$(PY) -m pytest -q
@@ -17,4 +17,6 @@ test-slow: setup
 	$(PY) -m pytest -q -m slow
 
 bench: setup
-	$(PY) scripts/bench_demo_gen.py
+	$(PY) scripts/bench_demo_gen.py --seeds 100 --cli-demos 100
+	$(PY) scripts/bench_eval.py --episodes 25
+	$(PY) scripts/bench_model.py

@@ -26,10 +26,12 @@ import torch
 import torch.nn.functional as F
 
 from .data.cache import CacheError, build_cache, cache_dir_for, load_episode, read_meta, text_cache
+from .data.dataset import DatasetError, DemoDataset
 from .data.pointcloud import PointCloudConfig, sample_points
 from .model.pointnext import Geometry, build_geometry
 from .model.polarnet import PolarNet, PolarNetConfig
 from .model.text_encoder import TextEncoder, pad_tokens
+from .provenance import versions
 
 CHECKPOINT_SCHEMA = 1
 
@@ -93,10 +95,6 @@ def prepare_caches(cfg: TrainConfig) -> list[tuple[Path, dict]]:
         elif not d.is_dir():
             raise TrainError(f"dataset {d} not found")
         else:
-            try:
-                from .data.dataset import DemoDataset  # lazy: the reader is written beside this
-            except ImportError as e:
-                raise TrainError(f"cannot read dataset {d}: {e}") from None
             ds = DemoDataset(d)
             cache = cache_dir_for(d, pc, cfg.cache_root or None)
             if not (cache / "meta.json").exists():
@@ -206,23 +204,12 @@ def lr_factor(step: int, cfg: TrainConfig) -> float:
     return max((cfg.num_steps - step) / max(cfg.num_steps - cfg.warmup_steps, 1), 1e-5)
 
 
-def package_versions() -> dict:
-    import importlib.metadata as md
-    v = {"torch": torch.__version__, "numpy": np.__version__}
-    for pkg in ("polarnet-ms", "open3d", "transformers"):
-        try:
-            v[pkg] = md.version(pkg)
-        except md.PackageNotFoundError:
-            v[pkg] = None
-    return v
-
-
 def save_checkpoint(path: Path, model, optimizer, step: int, cfg: TrainConfig, tasks: list[str], text_path: str):
     raw = model.module if hasattr(model, "module") else model
     state = {"schema": CHECKPOINT_SCHEMA, "step": step, "model_config": asdict(raw.cfg),
              "train_config": asdict(cfg), "pointcloud": asdict(cfg.pointcloud()), "tasks": tasks,
              "text_encoder": {"name": cfg.text_encoder, "path": text_path},
-             "versions": package_versions(), "model": raw.state_dict(), "optimizer": optimizer.state_dict(),
+             "versions": versions(), "model": raw.state_dict(), "optimizer": optimizer.state_dict(),
              "torch_rng": torch.get_rng_state()}
     tmp = path.with_name(path.name + ".tmp")
     torch.save(state, tmp)
@@ -348,10 +335,6 @@ def parse_args(argv: list[str] | None) -> TrainConfig:
 
 def main(argv: list[str] | None = None) -> int:
     cfg = parse_args(argv)
-    try:
-        from .data.dataset import DatasetError
-    except ImportError:  # the reader is not in the tree yet
-        DatasetError = TrainError
     try:
         path = train(cfg)
     except (TrainError, CacheError, DatasetError) as e:

@@ -11,8 +11,8 @@ Pipeline per keystep:
      switched off by the config; normals from open3d (radius 2 cm, 30 nn, unoriented) in world metres.
 Sampling 2048 points (random permutation, tiled when short) happens per training step / per act.
 
-Workspace constants are in OUR scene's world frame (metres; the robot base sits near x = -0.615,
-the table top at TABLE_TOP_Z = 0.752, z up). The boxes are RLBench's, which cover our table and
+Workspace constants are in OUR scene's world frame, which is RLBench's (metres; the robot base at
+x = -0.268, the table top at TABLE_TOP_Z = 0.752, z up). The boxes are RLBench's, which cover our table and
 robot just as well; TABLE_REMOVAL_Z sits 8 mm above the top so that depth noise and the 1 cm voxel
 averaging cannot leave table points behind (RLBench's 0.76 is 8 mm above its own 0.752 table top).
 """
