@@ -10,7 +10,6 @@ resumes where it stopped. At the end the parts are merged into ``trajectory.h5/.
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections import Counter
 from concurrent.futures import FIRST_COMPLETED, Executor, wait
@@ -20,6 +19,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from polarnet_ms.data.dataset import SCHEMA, TRAJECTORY, merge_parts
+from polarnet_ms.jsonlog import append_row, read_rows, write_json
 from polarnet_ms.provenance import provenance
 
 ENV_KWARGS = dict(obs_mode="state", control_mode="pd_joint_pos", sim_backend="physx_cpu",
@@ -103,9 +103,8 @@ def _prepare(job: TaskJob) -> tuple[list[dict], set[int]]:
                 f"{job.task_dir} holds demos made with --seed-start {previous['seed_start']} --variation "
                 f"{previous['variation']}; rerun with those to resume or extend, or use another --out")
     else:
-        settings_path.write_text(json.dumps(job.settings(), indent=1))
-    log = job.parts_dir / "attempts.jsonl"
-    rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()] if log.exists() else []
+        write_json(settings_path, job.settings())
+    rows = read_rows(job.parts_dir / "attempts.jsonl")
     kept = {int(p.stem.split("_")[1]) for p in job.parts_dir.glob("seed_*.h5")}
     merged = job.task_dir / f"{TRAJECTORY}.json"
     if merged.exists():
@@ -162,9 +161,7 @@ def run_task(job: TaskJob, pool: Executor, workers: int) -> dict:
                 in_flight.pop(future)
                 row = future.result()
                 rows.append(row)
-                log.write(json.dumps(row) + "\n")
-                log.flush()
-                os.fsync(log.fileno())
+                append_row(log, row)
                 if row["success"]:
                     successes += 1
                     bar.update(1)
@@ -176,7 +173,7 @@ def run_task(job: TaskJob, pool: Executor, workers: int) -> dict:
     extra = dict(task=job.task, settings=job.settings())
     total = merge_parts(job.task_dir, parts, env_info(job.task), extra) if parts else len(kept)
     summary = _summary(job, rows, total, time.perf_counter() - start, workers)
-    (job.task_dir / "summary.json").write_text(json.dumps(summary, indent=1))
+    write_json(job.task_dir / "summary.json", summary)
     return summary
 
 

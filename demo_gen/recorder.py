@@ -31,7 +31,7 @@ class TrajectoryRecorder(gym.Wrapper):
         return out
 
     def _state(self) -> dict:
-        return {k: v for k, v in _to_numpy(self.env.unwrapped.get_state_dict()).items()}
+        return _to_numpy(self.env.unwrapped.get_state_dict())
 
     def _qvel(self) -> np.ndarray:
         return self.env.unwrapped.agent.robot.get_qvel()[0, :7].cpu().numpy()

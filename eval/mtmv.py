@@ -132,26 +132,12 @@ def _validate(args) -> tuple[list[str], list[str] | None, Path]:
     return tasks, cameras, out
 
 
-def _read_rows(path: Path) -> list[dict]:
-    """Rows of a results file; a torn last line (a crash mid-write) is dropped and the file rewritten."""
-    if not path.exists():
-        return []
-    rows, lines = [], path.read_text().splitlines()
-    for line in lines:
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            break
-    if len(rows) != len([ln for ln in lines if ln.strip()]):
-        path.write_text("".join(json.dumps(r) + "\n" for r in rows))
-    return rows
-
-
 def run(args) -> dict:
     from tqdm import tqdm
 
     from eval.harness import EpisodeConfig
     from eval.report import markdown, write_report
+    from polarnet_ms.jsonlog import append_row, read_rows, write_json
     from polarnet_ms.parallel import make_executor
     from polarnet_ms.provenance import provenance
 
@@ -166,9 +152,9 @@ def run(args) -> dict:
             changed = sorted(k for k in settings if previous.get(k) != settings[k])
             raise EvalError(f"{out} holds an evaluation with other settings ({', '.join(changed)}); use another --out")
     else:
-        config_path.write_text(json.dumps(settings, indent=1))
+        write_json(config_path, settings)
     results = out / "results.jsonl"
-    rows = _read_rows(results)
+    rows = read_rows(results)
     done = {(r["task"], r["index"]) for r in rows}
     pending = [(t, i) for t in tasks for i in range(args.episodes) if (t, i) not in done]
     video_dir = None
@@ -191,9 +177,7 @@ def run(args) -> dict:
                 in_flight.pop(future)
                 row = future.result()
                 rows.append(row)
-                log.write(json.dumps(row) + "\n")
-                log.flush()
-                os.fsync(log.fileno())
+                append_row(log, row)
                 bar.update(1)
                 mine = [r for r in rows if r["task"] == row["task"]]
                 bar.set_postfix(task=row["task"], success=f"{sum(r['success'] for r in mine)}/{len(mine)}")

@@ -16,6 +16,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from ..jsonlog import write_json
 from .episode import CameraFrame, Episode, Keystep
 
 SCHEMA_VERSION = 1
@@ -77,12 +78,6 @@ def _episode_json(record: EpisodeRecord, episode_id: int, control_mode: str) -> 
     )
 
 
-def _atomic_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
-
-
 def write_part(path: Path, record: EpisodeRecord, env_info: dict) -> None:
     """One episode as a standalone ManiSkill-format trajectory (``path`` + same-stem .json), atomically."""
     path = Path(path)
@@ -102,7 +97,7 @@ def write_part(path: Path, record: EpisodeRecord, env_info: dict) -> None:
         g.attrs["instructions"] = json.dumps(record.episode.instructions)
     meta = dict(env_info=env_info, schema=SCHEMA,
                 episodes=[_episode_json(record, 0, env_info["env_kwargs"]["control_mode"])])
-    _atomic_json(path.with_suffix(".json"), meta)
+    write_json(path.with_suffix(".json"), meta)
     os.replace(tmp, path)  # the .h5 lands last: a part counts as written once its .h5 exists
 
 
@@ -133,11 +128,8 @@ def merge_parts(task_dir: Path, part_paths: list[Path], env_info: dict, extra: d
     finally:
         for h in handles.values():
             h.close()
-    meta = dict(env_info=env_info, schema=SCHEMA, episodes=episodes, **(extra or {}))
-    json_tmp = task_dir / f".{TRAJECTORY}.json.tmp"
-    json_tmp.write_text(json.dumps(meta, indent=1))
     os.replace(tmp, h5_path)
-    os.replace(json_tmp, h5_path.with_suffix(".json"))
+    write_json(h5_path.with_suffix(".json"), dict(env_info=env_info, schema=SCHEMA, episodes=episodes, **(extra or {})))
     for part in part_paths:
         Path(part).unlink(missing_ok=True)
         Path(part).with_suffix(".json").unlink(missing_ok=True)

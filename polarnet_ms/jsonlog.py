@@ -1,0 +1,41 @@
+"""Append-only JSON-lines logs (demo attempts, evaluation results) that survive a crash mid-write."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+
+def append_row(handle, row: dict) -> None:
+    """Write one row and make it durable before returning (a resumed run trusts what it finds)."""
+    handle.write(json.dumps(row) + "\n")
+    handle.flush()
+    os.fsync(handle.fileno())
+
+
+def read_rows(path: Path) -> list[dict]:
+    """Rows of a log; a torn last line (a crash mid-write) is dropped and the file rewritten without it."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    lines = [line for line in path.read_text().splitlines() if line.strip()]
+    rows = []
+    for line in lines:
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            break
+    if len(rows) != len(lines):
+        tmp = path.with_name(f".{path.name}.tmp")
+        tmp.write_text("".join(json.dumps(r) + "\n" for r in rows))
+        os.replace(tmp, path)
+    return rows
+
+
+def write_json(path: Path, data) -> None:
+    """Write a JSON document atomically (temporary file + rename): readers see the old or the new one."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
