@@ -65,8 +65,8 @@ def bench_train(device: str, args) -> None:
               f"{8 * args.keysteps} keysteps/batch{extra})")
 
 
-def bench_infer(device: str, args, ckpt: Path) -> None:
-    policy = PolarNetPolicy.from_checkpoint(str(ckpt), device=device)
+def bench_infer(device: str, args, ckpt: Path, precision: str) -> None:
+    policy = PolarNetPolicy.from_checkpoint(str(ckpt), device=device, precision=precision)
     ep = make_episode(0, res=128)
     policy.act(ep.keysteps[0], ep.instructions[0], 0)          # warm-up, text encoded once
     t_all, t_pre = [], []
@@ -80,7 +80,8 @@ def bench_infer(device: str, args, ckpt: Path) -> None:
         if device == "cuda":
             torch.cuda.synchronize()
         t_all.append(time.perf_counter() - t0)
-    print(f"[{device}] inference {1000 * np.median(t_all):.1f} ms/keystep median (preprocessing alone "
+    print(f"[{device}, {precision}{' = bf16' if policy.bf16 else ''}] inference {1000 * np.median(t_all):.1f} "
+          f"ms/keystep median (preprocessing alone "
           f"{1000 * np.median(t_pre):.1f} ms, {len(ep.keysteps[0].cameras)} cameras 128x128)")
 
 
@@ -99,7 +100,8 @@ def main() -> None:
     opt = train.make_optimizer(model, cfg)
     train.save_checkpoint(ckpt, model.eval(), opt, 0, cfg, ["pick_red_block"], "")
     for device in ["cpu"] + (["cuda"] if torch.cuda.is_available() else []):
-        bench_infer(device, args, ckpt)
+        for precision in ("fp32", "auto"):
+            bench_infer(device, args, ckpt, precision)
         bench_train(device, args)
         if device == "cuda":
             print(f"[cuda] peak memory {torch.cuda.max_memory_allocated() / 2**30:.2f} GiB")
