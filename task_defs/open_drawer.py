@@ -40,12 +40,13 @@ class OpenDrawer(RLBenchEnv):
                 f"slide the {option} drawer open"]
 
     def init_episode(self, variation, rng):
+        self.drawer = variation  # index into OPTIONS
         self.chest.articulation.set_root_pose(self.task_pose)
         self.chest.articulation.set_qpos(np.zeros(3))
-        return JointMoved(self.chest.articulation, variation, 0.15)
+        return JointMoved(self.chest.articulation, self.drawer, 0.15)
 
     def expert(self):
-        handle = self.chest.handle_pose(self.variation)
+        handle = self.chest.handle_pose(self.drawer)
         grasp = sapien.Pose(p=handle.p, q=(self.task_pose * HORIZONTAL_GRASP).q)
         out_y = self.task_pose.to_transformation_matrix()[:3, 1]  # the task's +y in the world
         yield Waypoint(sapien.Pose(grasp.p + 0.087 * out_y, grasp.q), gripper=1.0, name="pre_grasp")
