@@ -7,7 +7,10 @@ import pytest
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 warnings.filterwarnings("ignore", category=UserWarning)
 
-SIM_TASKS = ("open_drawer", "push_buttons")
+import task_defs  # noqa: E402
+
+SIM_TASKS = tuple(sorted(task_defs.TASKS))      # every registered task: API, determinism, idle success
+EXPERT_TASKS = ("open_drawer", "push_buttons")  # measured here; the other tasks' tests measure their own
 
 
 @pytest.fixture(scope="session")

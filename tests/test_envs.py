@@ -64,10 +64,15 @@ def test_variation_out_of_range_is_a_clear_error(make_env):
 
 
 def test_registry():
-    assert task_defs.TASKS == {"open_drawer": "OpenDrawer-v1", "push_buttons": "PushButtons-v1"}
+    assert task_defs.TASKS["open_drawer"] == "OpenDrawer-v1" and task_defs.TASKS["push_buttons"] == "PushButtons-v1"
     assert task_defs.variation_count("open_drawer") == 3
     assert task_defs.variation_count("push_buttons") == 50
-    with pytest.raises(task_defs.UnknownTaskError, match="available: open_drawer, push_buttons"):
+    for name in task_defs.TASKS:
+        cls = task_defs.task_class(name)
+        assert cls.task_name == name and task_defs.env_id(name, importable=True) == f"task_defs:{cls.env_id}"
+        for v in range(cls.variation_count):
+            assert task_defs.instructions(name, v) and all(isinstance(s, str) and s for s in cls.instructions(v))
+    with pytest.raises(task_defs.UnknownTaskError, match="available: .*open_drawer"):
         task_defs.variation_count("open_jar")
     with pytest.raises(ValueError):
         task_defs.instructions("open_drawer", 3)
