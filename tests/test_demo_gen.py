@@ -89,3 +89,12 @@ def test_mismatched_existing_dataset_is_refused_not_overwritten(small_dataset):
     run = demo_gen("--task", "open_drawer", "--episodes", 3, "--out", small_dataset, "--seed-start", 50)
     assert run.returncode == 2 and "--seed-start 0" in run.stderr and "Traceback" not in run.stderr
     assert (small_dataset / "open_drawer" / "trajectory.h5").read_bytes() == before
+
+
+def test_ray_backend_writes_the_same_demos(small_dataset, tmp_path):
+    run = demo_gen("--task", "push_buttons", "--episodes", 2, "--out", tmp_path, "--workers", 2, "--backend", "ray")
+    assert run.returncode == 0, run.stderr[-3000:]
+    ray_ds, local = DemoDataset(tmp_path / "push_buttons"), DemoDataset(small_dataset / "push_buttons")
+    assert [ray_ds[i].seed for i in range(2)] == [local[i].seed for i in range(2)]
+    for i in range(2):
+        np.testing.assert_array_equal(ray_ds[i].keysteps[-1].qpos, local[i].keysteps[-1].qpos)
