@@ -9,10 +9,18 @@ from __future__ import annotations
 
 import polarnet_ms.sim  # noqa: F401  (renderer bootstrap before any env is built)
 
+from .close_jar import CloseJar
+from .meat_off_grill import MeatOffGrill
 from .open_drawer import OpenDrawer
 from .push_buttons import PushButtons
+from .put_item_in_drawer import PutItemInDrawer
+from .reach_and_drag import ReachAndDrag
+from .slide_block_to_color_target import SlideBlockToColorTarget
+from .stack_blocks import StackBlocks
+from .turn_tap import TurnTap
 
-_CLASSES = {cls.task_name: cls for cls in (OpenDrawer, PushButtons)}
+_CLASSES = {cls.task_name: cls for cls in (OpenDrawer, PushButtons, SlideBlockToColorTarget, MeatOffGrill, TurnTap,
+                                           PutItemInDrawer, CloseJar, ReachAndDrag, StackBlocks)}
 TASKS: dict[str, str] = {name: cls.env_id for name, cls in _CLASSES.items()}
 
 

@@ -15,11 +15,9 @@ import sapien
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.builders import build_chest_of_drawers
 from polarnet_ms.sim.conditions import JointMoved
-from polarnet_ms.sim.waypoints import Waypoint
+from polarnet_ms.sim.waypoints import HORIZONTAL_GRASP, Waypoint
 
 OPTIONS = ("bottom", "middle", "top")
-# TCP frame for a horizontal grasp of a bar along the task's x: approach -y, fingers close along z.
-HORIZONTAL_GRASP = sapien.Pose(q=[np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0])  # +90 deg about x
 
 
 @register_task("OpenDrawer-v1")

@@ -84,7 +84,7 @@ class ArmExecutor:
     def held_objects(self) -> list:
         """Rigid components of the task's graspable actors now held between the fingers."""
         agent = self.base.agent
-        return [obj._objs[0] for obj in self.base.graspable() if bool(agent.is_grasping(obj)[0])]
+        return [obj._bodies[0] for obj in self.base.graspable() if bool(agent.is_grasping(obj)[0])]
 
     def world(self, ignore_touching: bool = True) -> CollisionWorld:
         held = self.held_objects()

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 
 import coal
 import sapien
-import sapien.physx as physx
 
 from polarnet_ms.planning.collision import coal_transform, body_shapes
 
@@ -37,15 +36,20 @@ class JointMoved(Condition):
 
 @dataclass
 class Volume:
-    """A detection volume (RLBench proximity sensor): a box or a z-aligned cylinder, posed in the world.
+    """A detection volume (RLBench proximity sensor): a box or a z-aligned cylinder.
 
     ``half_size`` for a box (3,), or ``radius`` + ``half_height`` for a cylinder; the volume is
-    centred on ``pose``.
+    centred on ``pose``: a world pose, or one relative to ``link`` (a ManiSkill link the sensor moves
+    with, as RLBench parents sensors to drawers).
     """
     pose: sapien.Pose
     half_size: tuple[float, float, float] | None = None
     radius: float | None = None
     half_height: float | None = None
+    link: object = None
+
+    def world_pose(self) -> sapien.Pose:
+        return self.pose if self.link is None else self.link.pose.sp * self.pose
 
     def geometry(self):
         if self.half_size is not None:
@@ -57,13 +61,16 @@ class DetectedIn(Condition):
     """Some part of ``actor``'s collision geometry overlaps ``volume`` (optionally negated)."""
 
     def __init__(self, actor, volume: Volume, negated: bool = False):
+        """``actor``: a ManiSkill Actor or Link (its first PhysX rigid body is tested)."""
         self.actor, self.volume, self.negated = actor, volume, negated
-        self._volume = coal.CollisionObject(volume.geometry(), coal_transform(volume.pose))
-        component = actor._objs[0].entity.find_component_by_type(physx.PhysxRigidBaseComponent)
+        self._volume = coal.CollisionObject(volume.geometry(), coal_transform(volume.world_pose()))
+        component = actor._bodies[0]
         self._parts = [(coal.CollisionObject(g, coal.Transform3s()), local) for g, local in body_shapes(component)]
-        self._entity = actor._objs[0].entity
+        self._entity = component.entity
 
     def __call__(self) -> bool:
+        if self.volume.link is not None:
+            self._volume.setTransform(coal_transform(self.volume.world_pose()))
         pose = self._entity.pose
         hit = False
         for obj, local in self._parts:
@@ -72,6 +79,16 @@ class DetectedIn(Condition):
                 hit = True
                 break
         return hit != self.negated
+
+
+class DetectedSeveral(Condition):
+    """RLBench's ``DetectedSeveralCondition``: at least ``n`` of ``actors`` are detected in ``volume``."""
+
+    def __init__(self, actors: list, volume: Volume, n: int):
+        self.detectors, self.n = [DetectedIn(a, volume) for a in actors], n
+
+    def __call__(self) -> bool:
+        return sum(d() for d in self.detectors) >= self.n
 
 
 class NothingGrasped(Condition):

@@ -10,6 +10,8 @@ import sapien
 # TCP orientations (SAPIEN wxyz). The Panda TCP frame: +z is the approach axis, the fingers
 # close along +-y.
 TOP_DOWN = sapien.Pose(q=[0.0, 1.0, 0.0, 0.0])  # approach straight down (-z world), fingers along world y
+# Horizontal grasp of a bar along x: approach along -y, fingers closing along z (+90 deg about x).
+HORIZONTAL_GRASP = sapien.Pose(q=[np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0])
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,162 @@
+"""reach_and_drag — pick up a stick and use it to drag a cube onto the coloured target square.
+
+Variations (20, RLBench order): the target square's colour, ``COLORS[i]``; the three distractor
+squares are ``COLORS[(i + 5) % 20]``, ``COLORS[(i + 6) % 20]``, ``COLORS[(i + 7) % 20]``.
+Randomisation: none inside the task; whole-task yaw +-pi.
+Scene: a dynamic 8 cm cube (0.512 kg, (0.85, 0.85, 1.0)) at task (0.106, -0.150), yaw -80 deg; a
+dynamic 0.36 m x 12.8 mm square stick (59 g) leaning with one end on the table and its middle on
+the cube's edge (centre (0.145, -0.021, 0.058), 16.8 deg tilt); four flat 0.13 m squares with no
+collision: the target at (-0.137, -0.154) on the robot's side of the cube, distractors at
+(0.088, 0.121), (0.088, -0.379), (0.253, -0.153).
+Success: the cube's bottom overlaps the target's sensor (0.10 x 0.10 m, 1 cm high, centred on
+the table surface).
+Expert (6 waypoints, as RLBench's): above the stick's raised end, open; grasp it 2.7 cm from
+that end, close; lift (ignore_collisions); hold the stick in the vertical plane along the task's
++y, 2 cm beyond the cube's far (+x) side and 8 cm up; lower it until its far end is 2 cm above
+the table and 1 cm past the cube's +y side, so it slopes 20 deg across the whole face; drag along
+-x (ignore_collisions) until the stick is 5 cm past the target's centre.
+
+Port choices: RLBench's hand rolls 32 deg at wp4; ours lowers the stick to a fixed 20 deg slope,
+which spans the cube's whole face (a steeper stick touches only a corner and spins the cube).
+Each of the last three poses is computed from the stick's pose in the hand just before the move:
+PhysX lets it pivot 5-15 deg between the pads (RLBench attaches it rigidly); its friction is
+raised to 1.0 to limit that. The drag ignores collisions: our planner counts the held stick as
+part of the hand (RLBench's does not) and the stick must touch the cube to drag it. Grasp
+heights put the stick between the finger pads (our TCP), not at RLBench's tip.
+"""
+
+import numpy as np
+import sapien
+from scipy.spatial.transform import Rotation
+
+from polarnet_ms.sim.base_env import RLBenchEnv, register_task
+from polarnet_ms.sim.blocks import build_box_actor, build_cube, build_square, sensor_box, task_local
+from polarnet_ms.sim.builders import set_color
+from polarnet_ms.sim.colors import COLORS
+from polarnet_ms.sim.conditions import DetectedIn
+from polarnet_ms.sim.waypoints import Waypoint
+
+CUBE_EDGE, CUBE_MASS, CUBE_RGB = 0.08, 0.512, (0.85, 0.85, 1.0)
+CUBE_XY, CUBE_YAW = (0.106, -0.150), np.deg2rad(-80.0)
+STICK_LENGTH, STICK_WIDTH, STICK_MASS, STICK_RGB = 0.36, 0.0128, 0.059, (0.45, 0.30, 0.18)
+STICK_FRICTION = 1.0  # limits the stick's pivot between the pads
+# The stick's centre and the task-frame direction of its lower end: it rests on the table and the cube's edge.
+STICK_CENTRE = (0.145, -0.021, 0.058)
+STICK_HEADING = np.arctan2(0.138, 0.050)                                        # towards the lower end
+STICK_TILT = np.arcsin((STICK_CENTRE[2] - STICK_WIDTH / 2) / (STICK_LENGTH / 2))  # 16.8 deg below horizontal
+GRASP_FROM_CENTRE = 0.1535    # along the stick towards its raised end (RLBench's grasp point)
+SQUARE_EDGE = 0.13
+SQUARES = [(-0.137, -0.154), (0.088, 0.121), (0.088, -0.379), (0.253, -0.153)]  # target0, distractor1..3
+DISTRACTOR_OFFSETS = (5, 6, 7)
+SENSOR_EDGE, SENSOR_HEIGHT = 0.10, 0.01
+ABOVE_Z = 0.178               # TCP height above the stick and after the lift
+DRAG_SLOPE = np.deg2rad(20.0)  # the stick's slope while dragging: it spans the cube's face 2-6 cm up
+END_HEIGHT = 0.02              # the stick's far end (axis) above the table while dragging
+END_BEYOND = 0.01              # ... and past the cube's +y side
+FACE_CLEARANCE = 0.02          # stick to the cube's far side before the drag
+RAISE = 0.08                   # the stick first comes down beside the cube from this much higher
+DRAG_END_BEYOND_TARGET = 0.05  # the stick stops this far past the target centre (cube centre ~ target)
+
+
+def hand_rotation_between(local, world) -> np.ndarray:
+    """(3, 3) rotation taking the orthonormal pair ``local`` (a, b) onto ``world`` (a', b')."""
+    frame = lambda a, b: np.column_stack([a, b, np.cross(a, b)])  # noqa: E731
+    return frame(*world) @ frame(*local).T
+
+
+def pose_from(p, rotation: np.ndarray) -> sapien.Pose:
+    x, y, z, w = Rotation.from_matrix(rotation).as_quat()
+    return sapien.Pose(p=np.asarray(p, dtype=np.float64), q=[w, x, y, z])
+
+
+@register_task("ReachAndDrag-v1")
+class ReachAndDrag(RLBenchEnv):
+    task_name = "reach_and_drag"
+    variation_count = 20
+    task_bounds = ((-0.21, 0.32), (-0.45, 0.19))  # the four squares
+
+    def load_task(self):
+        self.cube = build_cube(self.scene, "cube", CUBE_EDGE, CUBE_RGB, CUBE_MASS)
+        self.stick = build_box_actor(self.scene, "stick", (STICK_LENGTH, STICK_WIDTH, STICK_WIDTH), STICK_RGB,
+                                     STICK_MASS, friction=STICK_FRICTION)
+        self.squares = [build_square(self.scene, name, (SQUARE_EDGE, SQUARE_EDGE), COLORS[0][1])
+                        for name in ("target0", "distractor1", "distractor2", "distractor3")]
+
+    @classmethod
+    def instructions(cls, variation):
+        colour = COLORS[variation][0]
+        return [f"use the stick to drag the cube onto the {colour} target",
+                f"pick up the stick and use it to push or pull the cube onto the {colour} target",
+                f"drag the block towards the {colour} square on the table top",
+                f"grasping the stick by one end, pick it up and use the its other end to move the block onto the "
+                f"{colour} target"]
+
+    def init_episode(self, variation, rng):
+        self.cube.set_pose(task_local(self.task_pose, (*CUBE_XY, CUBE_EDGE / 2), CUBE_YAW))
+        # Stick local x runs along its length; yaw to the heading, then pitch the +x end down.
+        tilt = sapien.Pose(q=[np.cos(STICK_TILT / 2), 0.0, np.sin(STICK_TILT / 2), 0.0])
+        self.stick.set_pose(task_local(self.task_pose, STICK_CENTRE, STICK_HEADING) * tilt)
+        colours = [variation] + [(variation + k) % len(COLORS) for k in DISTRACTOR_OFFSETS]
+        for square, xy, colour in zip(self.squares, SQUARES, colours):
+            square.set_pose(task_local(self.task_pose, (*xy, 0.0)))
+            set_color(square, COLORS[colour][1])
+        return DetectedIn(self.cube, sensor_box(self.task_pose, SQUARES[0], (SENSOR_EDGE, SENSOR_EDGE),
+                                                 -SENSOR_HEIGHT / 2, SENSOR_HEIGHT))
+
+    def graspable(self):
+        return [self.stick]
+
+    def _stick_in_hand(self, grasp: sapien.Pose):
+        """The stick's axis in the TCP frame: (point nearest the TCP (3,), unit direction to the far
+        end (3,), distance from that point to the far end). Measured while the stick is held;
+        otherwise (the reset's reachability check) as the planned ``grasp`` would hold it."""
+        tcp = self.agent.tcp.pose.sp if bool(self.agent.is_grasping(self.stick)[0]) else grasp
+        rel = tcp.inv() * self.stick.pose.sp
+        along = rel.to_transformation_matrix()[:3, 0]
+        along[1] = 0.0  # the pads hold it in the TCP's x-z plane
+        along /= np.linalg.norm(along)
+        reach = float(rel.p @ along)
+        return rel.p - reach * along, along, reach + STICK_LENGTH / 2
+
+    def expert(self):
+        stick = self.stick.pose.sp
+        along = stick.to_transformation_matrix()[:3, 0]            # towards the lower end
+        point = stick.p - GRASP_FROM_CENTRE * along
+        heading = along[:2] / np.linalg.norm(along[:2])
+        # Gripper down, fingers across the stick; of the two symmetric yaws, the hand's x nearer world +x.
+        hand_x = np.array([*heading, 0.0]) * (1.0 if heading[0] >= 0 else -1.0)
+        down = np.column_stack([hand_x, np.cross([0.0, 0.0, -1.0], hand_x), [0.0, 0.0, -1.0]])
+        grasp = pose_from(point, down)
+        above = pose_from([*point[:2], self.task_pose.p[2] + ABOVE_Z], down)
+        yield Waypoint(above, gripper=1.0, name="above_stick")
+        yield Waypoint(grasp, gripper=0.0, name="grasp")
+        yield Waypoint(above, ignore_collisions=True, name="lift")
+
+        # Each pose is computed from the stick's pose in the hand just before the move (it pivots
+        # a little between the fingers when its end leaves the table).
+        yield Waypoint(self._holding(grasp, 0.0, RAISE), name="beside_cube")
+        yield Waypoint(self._holding(grasp, 0.0, 0.0), name="lower_stick")
+        shift = SQUARES[0][0] + DRAG_END_BEYOND_TARGET - self._stick_end()[0]
+        yield Waypoint(self._holding(grasp, shift, 0.0), ignore_collisions=True, name="drag")
+
+    def _stick_end(self) -> np.ndarray:
+        """Task-frame point for the stick's far end before the drag: FACE_CLEARANCE beyond the
+        cube's far (+x) side, END_BEYOND past its +y side, END_HEIGHT above the table."""
+        cube = self.task_pose.inv() * self.cube.pose.sp
+        reach = CUBE_EDGE / 2 * (abs(np.cos(CUBE_YAW)) + abs(np.sin(CUBE_YAW)))  # the yawed cube's half extent
+        return np.array([cube.p[0] + reach + STICK_WIDTH / 2 + FACE_CLEARANCE, cube.p[1] + reach + END_BEYOND,
+                         END_HEIGHT])
+
+    def _holding(self, grasp: sapien.Pose, shift_x: float, raise_z: float) -> sapien.Pose:
+        """TCP pose holding the stick in the vertical plane along the task's +y, sloping down
+        DRAG_SLOPE to its far end at :meth:`_stick_end` moved by (``shift_x``, 0, ``raise_z``) in the
+        task frame; the fingers close along the task's x, the approach pointing down."""
+        origin, along_hand, far = self._stick_in_hand(grasp)
+        task = self.task_pose.to_transformation_matrix()[:3, :3]   # task axes in the world (columns)
+        down_y = np.array([0.0, np.cos(DRAG_SLOPE), -np.sin(DRAG_SLOPE)])  # task frame, towards the far end
+        stick_origin = self._stick_end() + [shift_x, 0.0, raise_z] - far * down_y
+        for closing in (task[:, 0], -task[:, 0]):
+            rotation = hand_rotation_between((along_hand, np.array([0.0, 1.0, 0.0])), (task @ down_y, closing))
+            if rotation[2, 2] < 0:
+                break
+        return pose_from((self.task_pose * sapien.Pose(p=stick_origin)).p - rotation @ origin, rotation)

@@ -1,0 +1,105 @@
+"""slide_block_to_color_target — push a red block onto one of four coloured squares.
+
+Variations (4, RLBench order): 0 green, 1 blue, 2 pink, 3 yellow (the target square).
+Randomisation: none inside the task (fixed layout); whole-task yaw +-pi.
+Scene: a dynamic red 5.625 cm cube (0.356 kg) at task (0.025, -0.025); four flat 0.10 x 0.10 m
+squares with no collision, coloured as in RLBench's model: green (0.025, 0.150), blue
+(0.225, 0.075), pink (0.025, -0.300), yellow (-0.219, -0.129).
+Success: some part of the block inside the target's sensor box (0.10 x 0.10 m, table up 0.10 m).
+Expert: RLBench's path for the target, gripper pointing down and half closed
+(``close_gripper(0.5)`` at the first waypoint), fingertips at block-centre height (2.7 cm) and
+0.8 cm for each path's last push; every move after the first ignores collisions. Green and pink:
+behind the block, then one push (2 waypoints). Blue and yellow: push along the task's x, back
+off 10 cm, go round, push along y (5 waypoints).
+
+Port choices: heights are fingertip heights (our TCP sits 9.5 mm above the fingertips); the two
+fingers are spread across each push direction so both touch the block's face; the pushes are
+straight Cartesian lines (RLBench plans them in joint space with no obstacles, which for these
+short moves is close to a straight line; ours must not dip the fingertips, 8 mm up, into the table).
+"""
+
+import numpy as np
+import sapien
+
+from polarnet_ms.sim.base_env import RLBenchEnv, register_task
+from polarnet_ms.sim.blocks import build_cube, build_square, sensor_box, task_local, yaw_of
+from polarnet_ms.sim.conditions import DetectedIn
+from polarnet_ms.sim.waypoints import FINGERTIP_BEYOND_TCP, TOP_DOWN, Waypoint
+
+BLOCK_EDGE, BLOCK_MASS, BLOCK_XY = 0.05625, 0.356, (0.025, -0.025)
+TARGET_EDGE = 0.10
+SENSOR_HEIGHT = 0.10
+# (name, RGB of RLBench's model, task (x, y)) in variation order
+TARGETS = [("green", (0.0, 0.68, 0.0), (0.025, 0.150)),
+           ("blue", (0.0, 0.0, 0.85), (0.225, 0.075)),
+           ("pink", (1.0, 0.08, 0.57), (0.025, -0.300)),
+           ("yellow", (1.0, 0.76, 0.0), (-0.219, -0.129))]
+PUSH_Z, FINAL_PUSH_Z = 0.027, 0.008  # fingertip heights above the table
+# Per variation: task (x, y) of each waypoint; the first is behind the block, the last a final push.
+PATHS = [
+    [(0.028, -0.102), (0.028, 0.145)],
+    [(-0.072, -0.027), (0.178, -0.027), (0.078, -0.027), (0.221, -0.154), (0.225, 0.070)],
+    [(0.022, 0.052), (0.022, -0.295)],
+    [(0.078, -0.027), (-0.172, -0.027), (-0.072, -0.027), (-0.215, 0.100), (-0.219, -0.124)],
+]
+# The segments that push (waypoint index k pushes from k-1 to k); the others only move the hand.
+PUSH_ENDS = [(1,), (1, 4), (1,), (1, 4)]
+
+
+def push_yaw(path, end: int) -> float:
+    """Task-frame direction (rad) of the push that ends at waypoint ``end``."""
+    (x0, y0), (x1, y1) = path[end - 1], path[end]
+    return float(np.arctan2(y1 - y0, x1 - x0))
+
+
+@register_task("SlideBlockToColorTarget-v1")
+class SlideBlockToColorTarget(RLBenchEnv):
+    task_name = "slide_block_to_color_target"
+    variation_count = 4
+    task_bounds = ((-0.27, 0.28), (-0.35, 0.20))  # the four squares and the yellow path
+
+    def load_task(self):
+        self.block = build_cube(self.scene, "block", BLOCK_EDGE, (1.0, 0.0, 0.0), BLOCK_MASS)
+        self.squares = [build_square(self.scene, f"target{i + 1}", (TARGET_EDGE, TARGET_EDGE), rgb)
+                        for i, (_, rgb, _) in enumerate(TARGETS)]
+
+    @classmethod
+    def instructions(cls, variation):
+        colour = TARGETS[variation][0]
+        return [f"slide the block to {colour} target",
+                f"slide the block onto the {colour} square",
+                f"push the block until it is sitting on top of the {colour} target",
+                f"slide the block towards the {colour} plane",
+                f"cover the {colour} target with the block by pushing the block in its direction"]
+
+    def init_episode(self, variation, rng):
+        self.block.set_pose(task_local(self.task_pose, (*BLOCK_XY, BLOCK_EDGE / 2)))
+        for square, (_, _, xy) in zip(self.squares, TARGETS):
+            square.set_pose(task_local(self.task_pose, (*xy, 0.0)))
+        target_xy = TARGETS[variation][2]
+        return DetectedIn(self.block, sensor_box(self.task_pose, target_xy, (TARGET_EDGE, TARGET_EDGE),
+                                                 0.0, SENSOR_HEIGHT))
+
+    def _hand(self, xy, tip_z: float, push_direction: float) -> sapien.Pose:
+        """TCP pose with the fingertips at task (x, y, tip_z), pointing down, fingers spread
+        across ``push_direction`` (task-frame rad; TOP_DOWN spreads them along the yaw's +90 deg)."""
+        world_yaw = yaw_of(self.task_pose) + push_direction
+        # The fingers are symmetric under 180 deg: keep the world yaw in [-pi/2, pi/2), near the wrist's rest.
+        yaw = (world_yaw + np.pi / 2) % np.pi - np.pi / 2 - yaw_of(self.task_pose)
+        return task_local(self.task_pose, (*xy, tip_z + FINGERTIP_BEYOND_TCP), yaw) * TOP_DOWN
+
+    def expert(self):
+        path, pushes = PATHS[self.variation], PUSH_ENDS[self.variation]
+        # Finger spread: a push's own direction at its start and end; a back-off keeps the last one.
+        directions = []
+        for k in range(len(path)):
+            end = k if k in pushes else k + 1 if k + 1 in pushes else None
+            directions.append(push_yaw(path, end) if end is not None else directions[-1])
+        for k, xy in enumerate(path):
+            last = k == len(path) - 1
+            pose = self._hand(xy, FINAL_PUSH_Z if last else PUSH_Z, directions[k])
+            if k == 0:
+                yield Waypoint(pose, gripper=0.5, name="behind_block")
+            else:
+                yield Waypoint(pose, ignore_collisions=True, linear=k in pushes,
+                               name="push" if k in pushes else "reposition")

@@ -1,0 +1,133 @@
+"""stack_blocks — stack 2, 3 or 4 blocks of the named colour on a small platform.
+
+Variations (60, RLBench order): colour ``COLORS[i // 3]`` x count ``2 + i % 3``.
+Randomisation: four target-coloured and four distractor 5 cm cubes are sampled (yaw +-pi, at
+least 0.1 m apart on the same plane) over four planes chosen by area: two 0.60 x 0.36 m planes
+centred at task y = +-0.225 and two 0.25 x 0.10 m planes centred at x = +-0.175. The four
+distractors share one colour drawn from the 19 others (RLBench indexes its two draws with
+``int(i / 4)``, always 0). Whole-task yaw +-pi.
+Scene: the eight dynamic cubes (0.125 kg) and a static light-green 7.5 x 7.5 x 5 cm platform at the
+task centre.
+Success: at least ``count`` target-coloured blocks touch a 1 x 1 cm column on the platform's axis
+(from its centre, 2.5 cm up, to 20 cm above that) and nothing is grasped.
+Expert, per block k = 0..count-1 (6 waypoints, the last skipped for the last block): 10 cm above
+the block, gripper down along its faces; at the block, close (ignore_collisions); lift to 20 cm
+above it (ignore_collisions); above the platform at 15.5 + 6k cm; 5 cm lower, open
+(ignore_collisions); back up.
+
+Port choices: the blocks are gripped between the finger pads' centres (our TCP), so RLBench's
+tip heights are TCP heights here. RLBench re-chooses a plane on every sampling try; we choose one
+by area and try it, re-choosing while its spot search fails.
+"""
+
+import numpy as np
+
+from polarnet_ms.sim.base_env import RLBenchEnv, register_task
+from polarnet_ms.sim.blocks import build_cube, raised, sensor_box, task_local, yaw_of
+from polarnet_ms.sim.builders import build_static_box, set_color
+from polarnet_ms.sim.colors import COLORS
+from polarnet_ms.sim.conditions import ConditionSet, DetectedSeveral, NothingGrasped
+from polarnet_ms.sim.spawn import BoundaryError, SpawnBoundary
+from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint, yaw_pose
+
+BLOCK_EDGE, BLOCK_MASS = 0.05, 0.125
+N_TARGETS = N_DISTRACTORS = 4
+PLATFORM_SIZE, PLATFORM_RGB = (0.075, 0.075, 0.05), (0.5, 1.0, 0.5)
+PLANES = [((0.0, 0.225), (0.30, 0.18)), ((0.0, -0.225), (0.30, 0.18)),   # (centre, half size), task frame
+          ((0.175, 0.0), (0.125, 0.05)), ((-0.175, 0.0), (0.125, 0.05))]
+MIN_DISTANCE = 0.1
+PLANE_TRIES = 40
+COLUMN_EDGE, COLUMN_Z0, COLUMN_HEIGHT = 0.01, 0.025, 0.20
+ABOVE, LIFT = 0.10, 0.20              # above the block before the grasp / after it
+RELEASE_Z, LEVEL_STEP, DROP = 0.155, 0.06, 0.05  # RLBench: platform_z + 0.08 + 0.06 k + 0.05, then 5 cm lower
+
+
+def target_spec(variation: int) -> tuple[int, int]:
+    """(colour index, block count)."""
+    return variation // 3, 2 + variation % 3
+
+
+def nearest_equivalent(yaw: float, reference: float, period: float = np.pi / 2) -> float:
+    """The yaw equal to ``yaw`` modulo ``period`` closest to ``reference``."""
+    return reference + (yaw - reference + period / 2) % period - period / 2
+
+
+def grasp_yaw(block_yaw: float, towards_platform: float) -> float:
+    """Hand yaw for a top-down grasp of a cube (fingers along one of its faces' normals): of the
+    two face axes, the one that points the hand's x at the platform, so the hand's width (along
+    the fingers) stays clear of the stack; of its two directions, the one in [-pi/2, pi/2), near
+    the wrist's rest (hand x along world x)."""
+    along = nearest_equivalent(block_yaw, towards_platform)
+    return nearest_equivalent(along, 0.0, np.pi)
+
+
+@register_task("StackBlocks-v1")
+class StackBlocks(RLBenchEnv):
+    task_name = "stack_blocks"
+    variation_count = 60
+    task_bounds = ((-0.30, 0.30), (-0.405, 0.405))  # the four spawn planes
+
+    def load_task(self):
+        self.targets = [build_cube(self.scene, f"stack_blocks_target{k}", BLOCK_EDGE, COLORS[0][1], BLOCK_MASS)
+                        for k in range(N_TARGETS)]
+        self.distractors = [build_cube(self.scene, f"stack_blocks_distractor{k}", BLOCK_EDGE, COLORS[0][1],
+                                       BLOCK_MASS) for k in range(N_DISTRACTORS)]
+        self.platform = build_static_box(self.scene, "stack_blocks_target_plane",
+                                         [s / 2 for s in PLATFORM_SIZE], PLATFORM_RGB)
+
+    @classmethod
+    def instructions(cls, variation):
+        colour, count = target_spec(variation)
+        name = COLORS[colour][0]
+        return [f"stack {count} {name} blocks",
+                f"place {count} of the {name} cubes on top of each other",
+                f"pick up and set down {count} {name} blocks on top of each other",
+                f"build a tall tower out of {count} {name} cubes",
+                f"arrange {count} {name} blocks in a vertical stack on the table top",
+                f"set {count} {name} cubes on top of each other"]
+
+    def graspable(self):
+        return self.targets + self.distractors
+
+    def _sample_on_planes(self, planes: list[SpawnBoundary], rng) -> tuple[np.ndarray, float]:
+        areas = np.array([b.half_size[0] * b.half_size[1] for b in planes])
+        for _ in range(PLANE_TRIES):
+            plane = planes[rng.choice(len(planes), p=areas / areas.sum())]
+            try:
+                return plane.sample(rng, (BLOCK_EDGE / 2, BLOCK_EDGE / 2), min_distance=MIN_DISTANCE)
+            except BoundaryError:
+                continue
+        raise BoundaryError("no free spot on any stack_blocks plane")
+
+    def init_episode(self, variation, rng):
+        colour, self.count = target_spec(variation)
+        others = [i for i in range(len(COLORS)) if i != colour]
+        distractor_colour = int(rng.choice(others))
+        self.platform.set_pose(task_local(self.task_pose, (0.0, 0.0, PLATFORM_SIZE[2] / 2)))
+        planes = [SpawnBoundary(centre=c, half_size=h) for c, h in PLANES]
+        for block, rgb in zip(self.targets + self.distractors,
+                              [COLORS[colour][1]] * N_TARGETS + [COLORS[distractor_colour][1]] * N_DISTRACTORS):
+            xy, yaw = self._sample_on_planes(planes, rng)
+            block.set_pose(task_local(self.task_pose, (xy[0], xy[1], BLOCK_EDGE / 2), yaw))
+            set_color(block, rgb)
+        column = sensor_box(self.task_pose, (0.0, 0.0), (COLUMN_EDGE, COLUMN_EDGE), COLUMN_Z0, COLUMN_HEIGHT)
+        return ConditionSet([DetectedSeveral(self.targets, column, self.count),
+                             NothingGrasped(self.agent, self.graspable())])
+
+    def expert(self):
+        task_yaw = yaw_of(self.task_pose)
+        for k, block in enumerate(self.targets[: self.count]):
+            pose = block.pose.sp
+            to_platform = self.task_pose.p[:2] - pose.p[:2]
+            hand_yaw = grasp_yaw(yaw_of(pose), float(np.arctan2(to_platform[1], to_platform[0])))
+            grasp = yaw_pose(pose.p, hand_yaw) * TOP_DOWN
+            yield Waypoint(raised(grasp, ABOVE), name="above_block")
+            yield Waypoint(grasp, gripper=0.0, ignore_collisions=True, name="grasp")
+            yield Waypoint(raised(grasp, LIFT), ignore_collisions=True, name="lift")
+            place_yaw = nearest_equivalent(task_yaw, hand_yaw)  # the block's faces along the platform's
+            above = task_local(self.task_pose, (0.0, 0.0, RELEASE_Z + LEVEL_STEP * k),
+                               place_yaw - task_yaw) * TOP_DOWN
+            yield Waypoint(above, name="above_platform")
+            yield Waypoint(raised(above, -DROP), gripper=1.0, ignore_collisions=True, name="release")
+            if k < self.count - 1:
+                yield Waypoint(above, name="back_up")
