@@ -1,19 +1,18 @@
 """The block-moving tasks: slide_block_to_color_target, reach_and_drag, stack_blocks.
 
-Determinism, success semantics, every variation's instructions against the spec (rlbench18_tasks
-§2.2, §2.9 + §3.3, §2.10 + §3.2), and the scripted expert's success rate.
+Success semantics, scene colours and every variation's instructions against the spec (rlbench18_tasks
+§2.2, §2.9 + §3.3, §2.10 + §3.2). Determinism, idle success and expert success of every registered
+task: test_envs.py, test_experts.py.
 """
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import sapien
-from conftest import flat_state
 
 import task_defs.reach_and_drag as reach_and_drag
 import task_defs.slide_block_to_color_target as slide_block
 import task_defs.stack_blocks as stack_blocks
-from demo_gen.episode_runner import run_demo
 from demo_gen.recorder import TrajectoryRecorder
 
 TASKS = {"slide_block_to_color_target": slide_block.SlideBlockToColorTarget,
@@ -36,50 +35,6 @@ def make_env():
     yield get
     for env in cache.values():
         env.close()
-
-
-@pytest.mark.parametrize("task", TASKS)
-def test_same_seed_same_initial_state(make_env, task):
-    env = make_env(task)
-    env.reset(seed=11, options={"variation": 1})
-    first = flat_state(env)
-    env.reset(seed=12, options={"variation": 1})
-    other = flat_state(env)
-    env.reset(seed=11, options={"variation": 1})
-    np.testing.assert_array_equal(first, flat_state(env))
-    assert np.abs(first - other).max() > 1e-3
-
-
-@pytest.mark.parametrize("task", TASKS)
-def test_success_false_at_reset_and_when_idle(make_env, task):
-    env = make_env(task)
-    for seed in range(2):
-        _, info = env.reset(seed=seed)
-        assert not bool(info["success"][0])
-        hold = env.unwrapped.agent.robot.get_qpos()[0, :7].numpy()
-        for _ in range(20):
-            _, _, _, _, info = env.step(np.concatenate([hold, [1.0]]).astype(np.float32))
-        assert not bool(info["success"][0])
-
-
-# The bar is the issue's 90 %. reach_and_drag's expert measures 85 % over 100 seeds (the stick
-# pivots between the pads while carried): it is held to its measured level, 80 %, until that is fixed.
-EXPERT_BAR = {"reach_and_drag": 0.8}
-
-
-@pytest.mark.parametrize("task", TASKS)
-def test_expert_succeeds_over_10_seeds(make_env, task):
-    results = [run_demo(make_env(task), task, seed, None) for seed in range(1000, 1010)]
-    failures = {r.seed: r.reason for r in results if not r.success}
-    assert len(results) - len(failures) >= round(10 * EXPERT_BAR.get(task, 0.9)), failures
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("task", TASKS)
-def test_expert_succeeds_over_100_seeds(make_env, task):
-    results = [run_demo(make_env(task), task, seed, None) for seed in range(2000, 2100)]
-    failures = {r.seed: r.reason for r in results if not r.success}
-    assert len(results) - len(failures) >= 100 * EXPERT_BAR.get(task, 0.9), failures
 
 
 # ----- slide_block_to_color_target ----------------------------------------------------------------

@@ -1,17 +1,13 @@
-"""put_item_in_drawer, turn_tap, close_jar, meat_off_grill: determinism, success semantics,
-instructions verbatim (spec §2.4-§2.7) and expert success."""
+"""put_item_in_drawer, turn_tap, close_jar, meat_off_grill: instructions verbatim (spec §2.4-§2.7).
 
-import gymnasium as gym
-import numpy as np
+Determinism, idle success and expert success of every registered task: test_envs.py, test_experts.py."""
+
 import pytest
-from conftest import flat_state
 
 import task_defs.close_jar
 import task_defs.meat_off_grill
 import task_defs.put_item_in_drawer
 import task_defs.turn_tap
-from demo_gen.episode_runner import run_demo
-from demo_gen.recorder import TrajectoryRecorder
 
 CLASSES = {cls.task_name: cls for cls in (task_defs.put_item_in_drawer.PutItemInDrawer, task_defs.turn_tap.TurnTap,
                                           task_defs.close_jar.CloseJar, task_defs.meat_off_grill.MeatOffGrill)}
@@ -36,20 +32,6 @@ SPEC = {
 }
 
 
-@pytest.fixture(scope="module")
-def env_for():
-    cache = {}
-
-    def get(task):
-        if task not in cache:
-            cache[task] = TrajectoryRecorder(gym.make(CLASSES[task].env_id, obs_mode="state", sim_backend="physx_cpu"))
-        return cache[task]
-
-    yield get
-    for env in cache.values():
-        env.close()
-
-
 @pytest.mark.parametrize("task", TASKS)
 def test_instructions_verbatim_for_every_variation(task):
     options, templates = SPEC[task]
@@ -60,43 +42,3 @@ def test_instructions_verbatim_for_every_variation(task):
         assert cls.instructions(variation) == [t.replace("%s", option) for t in templates]
 
 
-@pytest.mark.parametrize("task", TASKS)
-def test_same_seed_same_initial_state(env_for, task):
-    env = env_for(task)
-    env.reset(seed=11, options={"variation": 1})
-    first = flat_state(env)
-    env.reset(seed=12, options={"variation": 1})
-    other = flat_state(env)
-    env.reset(seed=11, options={"variation": 1})
-    np.testing.assert_array_equal(first, flat_state(env))
-    assert np.abs(first - other).max() > 1e-3
-
-
-@pytest.mark.parametrize("task", TASKS)
-def test_success_false_at_reset_and_when_idle(env_for, task):
-    env = env_for(task)
-    for seed in range(2):
-        _, info = env.reset(seed=seed)
-        assert not bool(info["success"][0])
-        hold = env.unwrapped.agent.robot.get_qpos()[0, :7].numpy()
-        for _ in range(20):
-            _, _, _, _, info = env.step(np.concatenate([hold, [1.0]]).astype(np.float32))
-        assert not bool(info["success"][0])
-
-
-def expert_rate(env, task, seeds):
-    results = [run_demo(env, task, seed, None) for seed in seeds]
-    return sum(r.success for r in results) / len(results), {r.seed: r.reason for r in results if not r.success}
-
-
-@pytest.mark.parametrize("task", TASKS)
-def test_expert_success_over_10_seeds(env_for, task):
-    rate, failures = expert_rate(env_for(task), task, range(1000, 1010))
-    assert rate >= 0.9, failures
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("task", TASKS)
-def test_expert_success_over_100_seeds(env_for, task):
-    rate, failures = expert_rate(env_for(task), task, range(2000, 2100))
-    assert rate >= 0.9, failures
