@@ -48,23 +48,26 @@ def _env(task: str, video: bool):
     return _CACHE[key]
 
 
-def _agent(spec: str, cameras):
+def _agent(spec: str, cameras, threads: int):
     key = ("agent", spec, cameras)
     if key not in _CACHE:
+        import torch
+
         from eval.agents import make_agent
 
+        torch.set_num_threads(threads)  # workers share the cores: oversubscribed BLAS threads crawl
         _CACHE[key] = make_agent(spec, cameras)
     return _CACHE[key]
 
 
 def evaluate_one(spec: str, task: str, index: int, seed: int, cfg: dict, cameras: list | None,
-                 video_dir: str | None) -> dict:
+                 video_dir: str | None, threads: int = 1) -> dict:
     """Run one episode in this worker. ``cameras``: the --cameras override, or None (the agent's own)."""
     from eval.harness import EpisodeConfig, run_episode
 
     try:
         env = _env(task, video_dir is not None)
-        agent = _agent(spec, tuple(cameras) if cameras else None)
+        agent = _agent(spec, tuple(cameras) if cameras else None, threads)
         used = tuple(cameras) if cameras else getattr(agent, "cameras", ALL_CAMERAS)
         row = run_episode(env, agent, task, seed, EpisodeConfig(**cfg, cameras=used))
         if video_dir is not None:
@@ -157,6 +160,7 @@ def run(args) -> dict:
     rows = read_rows(results)
     done = {(r["task"], r["index"]) for r in rows}
     pending = [(t, i) for t in tasks for i in range(args.episodes) if (t, i) not in done]
+    threads = max(1, (os.cpu_count() or 1) // args.workers)
     video_dir = None
     if args.video:
         video_dir = str(out / "videos")
@@ -171,7 +175,7 @@ def run(args) -> dict:
             while queue and len(in_flight) < 2 * args.workers:
                 task, index = queue.pop(0)
                 in_flight[pool.submit(evaluate_one, args.ckpt, task, index, args.seed + index, cfg, cameras,
-                                      video_dir)] = (task, index)
+                                      video_dir, threads)] = (task, index)
             finished, _ = wait(in_flight, return_when=FIRST_COMPLETED)
             for future in finished:
                 in_flight.pop(future)

@@ -12,17 +12,22 @@ Success: the cube's bottom overlaps the target's sensor (0.10 x 0.10 m, 1 cm hig
 the table surface).
 Expert (6 waypoints, as RLBench's): above the stick's raised end, open; grasp it 2.7 cm from
 that end, close; lift (ignore_collisions); hold the stick in the vertical plane along the task's
-+y, 2 cm beyond the cube's far (+x) side and 8 cm up; lower it until its far end is 2 cm above
-the table and 1 cm past the cube's +y side, so it slopes 20 deg across the whole face; drag along
--x (ignore_collisions) until the stick is 5 cm past the target's centre.
++y, 2 cm beyond the cube's far (+x) side and 8 cm up; lower it (linear) until its far end is 2 cm
+above the table and 1 cm past the cube's +y side, so it slopes 20 deg across the whole face; drag
+along -x (linear, ignore_collisions) until the stick is 5 cm past the target's centre.
 
 Port choices: RLBench's hand rolls 32 deg at wp4; ours lowers the stick to a fixed 20 deg slope,
 which spans the cube's whole face (a steeper stick touches only a corner and spins the cube).
-Each of the last three poses is computed from the stick's pose in the hand just before the move:
-PhysX lets it pivot 5-15 deg between the pads (RLBench attaches it rigidly); its friction is
-raised to 1.0 to limit that. The drag ignores collisions: our planner counts the held stick as
-part of the hand (RLBench's does not) and the stick must touch the cube to drag it. Grasp
-heights put the stick between the finger pads (our TCP), not at RLBench's tip.
+RLBench attaches the stick rigidly; here the pads hold it by friction alone. The stick's island is
+solved with 60 PhysX position iterations (the scene's 15 leave the pinch under-converged and the
+stick, held 2.7 cm from one end, creeps round the pads until its far end meets the table: 5-15
+deg); it then sags 1-5 deg (friction 1.0). Each of the last three poses is computed from the
+stick's pose in the hand just before the move; the reset's reachability check, which runs before
+the grasp, assumes the usual 2.5 deg sag. Lowering and dragging are straight lines (``linear``):
+a joint-space move swings the stick over the cube or presses it into the table. The drag ignores
+collisions: our planner counts the held stick as part of the hand (RLBench's does not) and the
+stick must touch the cube to drag it. Grasp heights put the stick between the finger pads (our
+TCP), not at RLBench's tip.
 """
 
 import numpy as np
@@ -30,7 +35,7 @@ import sapien
 from scipy.spatial.transform import Rotation
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import build_box_actor, build_cube, build_square, sensor_box, task_local
+from polarnet_ms.sim.blocks import build_cube, build_gripped_bar, build_square, sensor_box, task_local
 from polarnet_ms.sim.builders import set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import DetectedIn
@@ -39,7 +44,9 @@ from polarnet_ms.sim.waypoints import Waypoint
 CUBE_EDGE, CUBE_MASS, CUBE_RGB = 0.08, 0.512, (0.85, 0.85, 1.0)
 CUBE_XY, CUBE_YAW = (0.106, -0.150), np.deg2rad(-80.0)
 STICK_LENGTH, STICK_WIDTH, STICK_MASS, STICK_RGB = 0.36, 0.0128, 0.059, (0.45, 0.30, 0.18)
-STICK_FRICTION = 1.0  # limits the stick's pivot between the pads
+STICK_FRICTION = 1.0
+STICK_SOLVER_ITERATIONS = 60  # PhysX position iterations for the stick's island (the scene's 15 let it creep in the grip)
+STICK_SAG = np.deg2rad(2.5)   # the far end's usual sag in the grip (1-5 deg) when the carried poses are computed
 # The stick's centre and the task-frame direction of its lower end: it rests on the table and the cube's edge.
 STICK_CENTRE = (0.145, -0.021, 0.058)
 STICK_HEADING = np.arctan2(0.138, 0.050)                                        # towards the lower end
@@ -77,8 +84,8 @@ class ReachAndDrag(RLBenchEnv):
 
     def load_task(self):
         self.cube = build_cube(self.scene, "cube", CUBE_EDGE, CUBE_RGB, CUBE_MASS)
-        self.stick = build_box_actor(self.scene, "stick", (STICK_LENGTH, STICK_WIDTH, STICK_WIDTH), STICK_RGB,
-                                     STICK_MASS, friction=STICK_FRICTION)
+        self.stick = build_gripped_bar(self.scene, "stick", (STICK_LENGTH, STICK_WIDTH, STICK_WIDTH), STICK_RGB,
+                                       STICK_MASS, STICK_FRICTION, STICK_SOLVER_ITERATIONS)
         self.squares = [build_square(self.scene, name, (SQUARE_EDGE, SQUARE_EDGE), COLORS[0][1])
                         for name in ("target0", "distractor1", "distractor2", "distractor3")]
 
@@ -110,13 +117,17 @@ class ReachAndDrag(RLBenchEnv):
         """The stick's axis in the TCP frame: (point nearest the TCP (3,), unit direction to the far
         end (3,), distance from that point to the far end). Measured while the stick is held;
         otherwise (the reset's reachability check) as the planned ``grasp`` would hold it."""
-        tcp = self.agent.tcp.pose.sp if bool(self.agent.is_grasping(self.stick)[0]) else grasp
-        rel = tcp.inv() * self.stick.pose.sp
+        held = bool(self.agent.is_grasping(self.stick)[0])
+        rel = (self.agent.tcp.pose.sp if held else grasp).inv() * self.stick.pose.sp
         along = rel.to_transformation_matrix()[:3, 0]
         along[1] = 0.0  # the pads hold it in the TCP's x-z plane
         along /= np.linalg.norm(along)
         reach = float(rel.p @ along)
-        return rel.p - reach * along, along, reach + STICK_LENGTH / 2
+        origin = rel.p - reach * along
+        if not held:  # the far end sags STICK_SAG in the grip once lifted (towards the TCP's +z, down)
+            droop = np.array([0.0, 0.0, 1.0]) - along[2] * along
+            along = np.cos(STICK_SAG) * along + np.sin(STICK_SAG) * droop / np.linalg.norm(droop)
+        return origin, along, reach + STICK_LENGTH / 2
 
     def expert(self):
         stick = self.stick.pose.sp
@@ -135,9 +146,9 @@ class ReachAndDrag(RLBenchEnv):
         # Each pose is computed from the stick's pose in the hand just before the move (it pivots
         # a little between the fingers when its end leaves the table).
         yield Waypoint(self._holding(grasp, 0.0, RAISE), name="beside_cube")
-        yield Waypoint(self._holding(grasp, 0.0, 0.0), name="lower_stick")
+        yield Waypoint(self._holding(grasp, 0.0, 0.0), linear=True, name="lower_stick")
         shift = SQUARES[0][0] + DRAG_END_BEYOND_TARGET - self._stick_end()[0]
-        yield Waypoint(self._holding(grasp, shift, 0.0), ignore_collisions=True, name="drag")
+        yield Waypoint(self._holding(grasp, shift, 0.0), ignore_collisions=True, linear=True, name="drag")
 
     def _stick_end(self) -> np.ndarray:
         """Task-frame point for the stick's far end before the drag: FACE_CLEARANCE beyond the

@@ -6,9 +6,7 @@ from conftest import SIM_TASKS
 from demo_gen.episode_runner import run_demo
 
 FOUNDATION = ("open_drawer", "push_buttons")  # measured over 20 seeds in CI, the others over 10
-# The bar is 95 % for the foundation tasks and 90 % for the others. reach_and_drag's expert measures
-# 85 % over 100 seeds (its stick pivots between the pads while carried): it is held to 80 % until fixed.
-EXPERT_BAR = {"open_drawer": 0.95, "push_buttons": 0.95, "reach_and_drag": 0.8}
+EXPERT_BAR = {"open_drawer": 0.95, "push_buttons": 0.95}  # the others: 90 %
 
 
 def successes(env, task, seeds):

@@ -67,3 +67,26 @@ def yaw_of(pose: sapien.Pose) -> float:
     """Rotation of ``pose``'s x axis about world z (rad)."""
     x_axis = pose.to_transformation_matrix()[:3, 0]
     return float(np.arctan2(x_axis[1], x_axis[0]))
+
+
+def add_posed_box(builder, pose: sapien.Pose, size, rgb, collision: bool = True, density: float = 1000.0,
+                  friction: float | None = None) -> None:
+    """A box of edge lengths ``size`` (3,) at ``pose`` in an actor builder's frame (visual, and
+    collision unless ``collision`` is False); ``friction`` (static = dynamic) replaces the scene's
+    default material (0.3)."""
+    half = [float(s) / 2 for s in size]
+    builder.add_box_visual(pose, half, material=sapien.render.RenderMaterial(base_color=[*rgb, 1.0]))
+    if collision:
+        physical = None if friction is None else sapien.physx.PhysxMaterial(friction, friction, 0.0)
+        builder.add_box_collision(pose, half, material=physical, density=density)
+
+
+def build_gripped_bar(scene, name: str, size, rgb, mass: float, friction: float, solver_position_iterations: int):
+    """:func:`build_box_actor` for a bar the gripper carries: PhysX solves the island it is in
+    (the bar and the hand holding it) with at least ``solver_position_iterations`` position
+    iterations. With the scene's 15, the pinch between the pads is under-converged and a long,
+    light bar held near one end creeps round the pads' normal until its far end meets something."""
+    actor = build_box_actor(scene, name, size, rgb, mass, friction=friction)
+    for body in actor._bodies:
+        body.set_solver_position_iterations(solver_position_iterations)
+    return actor
