@@ -17,10 +17,12 @@ from .put_item_in_drawer import PutItemInDrawer
 from .reach_and_drag import ReachAndDrag
 from .slide_block_to_color_target import SlideBlockToColorTarget
 from .stack_blocks import StackBlocks
+from .sweep_to_dustpan_of_size import SweepToDustpanOfSize
 from .turn_tap import TurnTap
 
-_CLASSES = {cls.task_name: cls for cls in (OpenDrawer, PushButtons, SlideBlockToColorTarget, MeatOffGrill, TurnTap,
-                                           PutItemInDrawer, CloseJar, ReachAndDrag, StackBlocks)}
+_CLASSES = {cls.task_name: cls for cls in (OpenDrawer, PushButtons, SlideBlockToColorTarget, SweepToDustpanOfSize,
+                                           MeatOffGrill, TurnTap, PutItemInDrawer, CloseJar, ReachAndDrag,
+                                           StackBlocks)}
 TASKS: dict[str, str] = {name: cls.env_id for name, cls in _CLASSES.items()}
 
 

@@ -1,0 +1,46 @@
+"""sweep_to_dustpan_of_size: success semantics and instructions against the spec (rlbench18_tasks
+§2.3). Determinism, idle success and expert success: test_envs.py, test_experts.py.
+"""
+
+import gymnasium as gym
+import pytest
+import sapien
+
+import task_defs.sweep_to_dustpan_of_size as sweep
+from demo_gen.recorder import TrajectoryRecorder
+
+TASK = "sweep_to_dustpan_of_size"
+
+
+@pytest.fixture(scope="module")
+def env():
+    env = TrajectoryRecorder(gym.make(sweep.SweepToDustpanOfSize.env_id, obs_mode="state", sim_backend="physx_cpu"))
+    yield env
+    env.close()
+
+
+def test_instructions_verbatim():
+    cls = sweep.SweepToDustpanOfSize
+    assert cls.variation_count == 2
+    for v, size in enumerate(["tall", "short"]):
+        assert cls.instructions(v) == [
+            f"sweep dirt to the {size} dustpan",
+            f"sweep the dirt up into the {size} dustpan",
+            f"use the broom to brush the dirt into the {size} dustpan",
+            f"clean up the dirt with the {size} pan"]
+
+
+def test_success_needs_all_dirt_in_the_chosen_dustpan(env):
+    """Both sensor boxes at the spec's places; all five pieces, in the named one, count."""
+    for variation, (inside, outside) in enumerate([((0.0, -0.275), (0.041, 0.187)), ((0.041, 0.187), (0.0, -0.275))]):
+        env.reset(seed=3, options={"variation": variation})
+        base = env.unwrapped
+
+        def put(dirt, xy):
+            dirt.set_pose(base.task_pose * sapien.Pose(p=[xy[0], xy[1], sweep.FLOOR + sweep.DIRT_EDGE / 2]))
+
+        for k, dirt in enumerate(base.dirt):
+            put(dirt, (inside[0] + 0.012 * (k - 2), inside[1]))
+        assert base.success_condition(), variation
+        put(base.dirt[0], outside)
+        assert not base.success_condition(), variation
