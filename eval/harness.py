@@ -2,7 +2,8 @@
 
 At most ``max_steps`` keysteps. Each step: observe (render) if the agent needs it, ask for an
 action, reach the pose with collision-checked planning keeping the previous gripper state (if no
-collision-free path exists, retry ignoring collisions, counted), re-try the move while it ends more
+collision-free path exists, retry ignoring collisions, counted; an expert's straight-line move with no
+continuous IK is reached in joint space instead, counted), re-try the move while it ends more
 than 5 cm away, then actuate the gripper if the requested state differs. Success at any moment ends
 the episode; a target outside the workspace or a planning failure ends it as a failure.
 """
@@ -55,7 +56,7 @@ def run_episode(env, agent, task: str, seed: int, cfg: EpisodeConfig) -> dict:
     agent.reset(env, task, instruction)
     executor = ArmExecutor(env, planner_rng(seed))
     clock["simulation"] += time.perf_counter() - start
-    reason, steps, collision_retries, move_retries = "max_steps", 0, 0, 0
+    reason, steps, collision_retries, move_retries, linear_fallbacks = "max_steps", 0, 0, 0, 0
     for steps in range(1, cfg.max_steps + 1):
         keystep = None
         if agent.needs_observation:
@@ -76,11 +77,15 @@ def run_episode(env, agent, task: str, seed: int, cfg: EpisodeConfig) -> dict:
                 ignore = action.ignore_collisions
                 try:
                     report = executor.move_to(action.pose, ignore, action.linear, stop_on_success=True)
-                except PlanningError:
-                    if ignore:
+                except PlanningError as exc:
+                    if exc.reason == "linear":  # no continuous straight-line IK: reach the pose in joint space
+                        linear_fallbacks += 1
+                        report = executor.move_to(action.pose, ignore, False, stop_on_success=True)
+                    elif ignore:
                         raise
-                    collision_retries += 1
-                    report = executor.move_to(action.pose, True, action.linear, stop_on_success=True)
+                    else:
+                        collision_retries += 1
+                        report = executor.move_to(action.pose, True, action.linear, stop_on_success=True)
                 clock["planning"] += (report.timings_ms["plan"] + report.timings_ms["timing"]) / 1e3
                 clock["simulation"] += report.timings_ms["execute"] / 1e3
                 if executor.success_seen or report.tcp_error <= REACHED_TOLERANCE:
@@ -105,5 +110,5 @@ def run_episode(env, agent, task: str, seed: int, cfg: EpisodeConfig) -> dict:
     success = executor.success_seen
     return dict(task=task, seed=seed, variation=base.variation, instruction=instruction, success=success,
                 reason="success" if success else reason, keysteps=steps, collision_retries=collision_retries,
-                move_retries=move_retries, wall_s=time.perf_counter() - start,
+                move_retries=move_retries, linear_fallbacks=linear_fallbacks, wall_s=time.perf_counter() - start,
                 time_s={k: round(v, 4) for k, v in clock.items()})

@@ -74,7 +74,7 @@ def evaluate_one(spec: str, task: str, index: int, seed: int, cfg: dict, cameras
             env.write(Path(video_dir) / f"{task}_{index:03d}.mp4")
     except Exception as exc:  # noqa: BLE001 - one crashing episode is a recorded failure, not a dead run
         row = dict(task=task, seed=seed, variation=None, success=False, reason=f"error:{type(exc).__name__}: {exc}",
-                   keysteps=0, collision_retries=0, move_retries=0, wall_s=0.0,
+                   keysteps=0, collision_retries=0, move_retries=0, linear_fallbacks=0, wall_s=0.0,
                    time_s=dict(policy=0.0, planning=0.0, simulation=0.0, rendering=0.0))
     return dict(row, index=index)
 

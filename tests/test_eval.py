@@ -6,6 +6,7 @@ import pytest
 import torch
 from conftest import run_module
 
+import task_defs
 from polarnet_ms import train
 
 KEYS = ("task", "index", "seed", "variation", "success", "reason", "keysteps", "collision_retries")
@@ -38,7 +39,7 @@ def test_expert_beats_noop_on_every_task(expert_run, tmp_path):
     run = mtmv("--ckpt", "noop", "--episodes", 4, "--workers", 2, "--out", tmp_path / "noop")
     assert run.returncode == 0, run.stderr[-3000:]
     expert, noop = per_task(expert_run), per_task(tmp_path / "noop")
-    assert set(expert) == set(noop) == {"open_drawer", "push_buttons"}
+    assert set(expert) == set(noop) == set(task_defs.TASKS)
     for task in expert:
         assert expert[task]["success_rate"] >= 0.75
         assert noop[task]["success_rate"] == 0.0 and noop[task]["failures_by_reason"] == {"max_steps": 4}
