@@ -25,9 +25,9 @@ def data(tmp_path_factory, small_dataset):
 
 @pytest.fixture(scope="module")
 def overfit(data):
-    """240 steps on 2 real episodes (6 training keysteps) -- trained once, shared by the tests below."""
+    """600 steps on 2 real episodes (6 training keysteps) -- trained once, shared by the tests below."""
     root, eps, cache = data
-    rc = train.main(["--datasets", str(cache), "--out", str(root / "run"), *TINY, "--num-steps", "240",
+    rc = train.main(["--datasets", str(cache), "--out", str(root / "run"), *TINY, "--num-steps", "600",
                      "--warmup-steps", "10", "--lr", "3e-3", "--save-every", "100", "--log-every", "20"])
     assert rc == 0
     return root / "run" / "last.pt"
@@ -75,7 +75,7 @@ def test_checkpoint_round_trip_and_action_format(overfit, data):
     assert out_a.shape == (8,) and out_a[7] in (0.0, 1.0)
     assert np.linalg.norm(out_a[3:7]) == pytest.approx(1.0, abs=1e-6)
     ck = torch.load(overfit, weights_only=False)
-    assert ck["step"] == 240 and ck["schema"] == train.CHECKPOINT_SCHEMA and ck["versions"]["torch"]
+    assert ck["step"] == 600 and ck["schema"] == train.CHECKPOINT_SCHEMA and ck["versions"]["torch"]
     assert ck["model_config"]["text_dim"] == 384 and ck["tasks"] == ["open_drawer"]
 
 
