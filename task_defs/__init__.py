@@ -20,9 +20,18 @@ from .stack_blocks import StackBlocks
 from .sweep_to_dustpan_of_size import SweepToDustpanOfSize
 from .turn_tap import TurnTap
 
-_CLASSES = {cls.task_name: cls for cls in (OpenDrawer, PushButtons, SlideBlockToColorTarget, SweepToDustpanOfSize,
-                                           MeatOffGrill, TurnTap, PutItemInDrawer, CloseJar, ReachAndDrag,
-                                           StackBlocks)}
+_CLASSES = {cls.task_name: cls for cls in (
+    OpenDrawer,
+    PushButtons,
+    SlideBlockToColorTarget,
+    SweepToDustpanOfSize,
+    MeatOffGrill,
+    TurnTap,
+    PutItemInDrawer,
+    CloseJar,
+    ReachAndDrag,
+    StackBlocks,
+)}
 TASKS: dict[str, str] = {name: cls.env_id for name, cls in _CLASSES.items()}
 
 
