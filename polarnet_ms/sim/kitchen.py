@@ -7,15 +7,14 @@ As in :mod:`polarnet_ms.sim.builders`, everything is built at the origin and pla
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import sapien
 
 from .base_env import ROBOT_BASE
 from .builders import ALONG_Z, add_box, add_cylinder_z, material
+from .meshes import cached_mesh_file
 
 
 def build_box_item(scene, name: str, size: float, rgb, mass: float):
@@ -157,18 +156,11 @@ def build_lid(scene, name: str, segments: int = 16):
 
 # ----- meat_off_grill -------------------------------------------------------------------------
 def unit_sphere_file() -> str:
-    """A unit icosphere (162 vertices) as an .obj in the cache directory, written once; scaled
-    per axis it is the convex collision and visual mesh of an ellipsoid."""
-    root = Path(os.environ.get("POLARNET_MS_CACHE", Path.home() / ".cache" / "polarnet_ms"))
-    path = root / "kitchen_v1" / "unit_icosphere.obj"
-    if not path.exists():
-        import trimesh
+    """A unit icosphere (162 vertices); scaled per axis it is the convex collision and visual mesh
+    of an ellipsoid."""
+    import trimesh
 
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.obj")
-        trimesh.creation.icosphere(subdivisions=2).export(tmp)
-        os.replace(tmp, path)  # atomic: concurrent workers write the same bytes
-    return str(path)
+    return cached_mesh_file("unit_icosphere_v1.obj", lambda: trimesh.creation.icosphere(subdivisions=2))
 
 
 def add_ellipsoid(builder, centre, half_size, rgb, density: float = 1000.0) -> None:

@@ -19,6 +19,8 @@ from mani_skill import PACKAGE_ASSET_DIR
 from mani_skill.agents.registration import register_agent
 from mani_skill.agents.robots.panda.panda import Panda
 
+from .meshes import cache_root
+
 DECIMATION_RATIO = 0.1
 MIN_TRIANGLES = 150
 CACHE_VERSION = "v1"
@@ -26,8 +28,7 @@ STOCK_DIR = Path(PACKAGE_ASSET_DIR) / "robots" / "panda"
 
 
 def cache_dir() -> Path:
-    root = Path(os.environ.get("POLARNET_MS_CACHE", Path.home() / ".cache" / "polarnet_ms"))
-    return root / f"panda_lowpoly_{CACHE_VERSION}_r{DECIMATION_RATIO}"
+    return cache_root() / f"panda_lowpoly_{CACHE_VERSION}_r{DECIMATION_RATIO}"
 
 
 def _decimate_parts(glb: Path, out_dir: Path) -> list[tuple[str, tuple[float, float, float, float]]]:
