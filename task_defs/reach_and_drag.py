@@ -23,7 +23,9 @@ solved with 60 PhysX position iterations (the scene's 15 leave the pinch under-c
 stick, held 2.7 cm from one end, creeps round the pads until its far end meets the table: 5-15
 deg); it then sags 1-5 deg (friction 1.0). Each of the last three poses is computed from the
 stick's pose in the hand just before the move; the reset's reachability check, which runs before
-the grasp, assumes the usual 2.5 deg sag. Lowering and dragging are straight lines (``linear``):
+the grasp, assumes the usual 2.5 deg sag and, to absorb the error of that prediction, keeps 0.15 rad
+from the joint limits and 3 cm of reach in hand (the drag ends far from the robot when the task is
+turned about; without the margins 2 of 25 evaluation episodes met a joint limit or the edge of reach). Lowering and dragging are straight lines (``linear``):
 a joint-space move swings the stick over the cube or presses it into the table. The drag ignores
 collisions: our planner counts the held stick as part of the hand (RLBench's does not) and the
 stick must touch the cube to drag it. Grasp heights put the stick between the finger pads (our
@@ -81,6 +83,8 @@ class ReachAndDrag(RLBenchEnv):
     task_name = "reach_and_drag"
     variation_count = 20
     task_bounds = ((-0.21, 0.32), (-0.45, 0.19))  # the four squares
+    feasibility_joint_margin = 0.15  # rad: the carried poses are predicted before the grasp
+    feasibility_reach_margin = 0.03  # m
 
     def load_task(self):
         self.cube = build_cube(self.scene, "cube", CUBE_EDGE, CUBE_RGB, CUBE_MASS)

@@ -116,3 +116,24 @@ def test_toppra_respects_velocity_and_acceleration_limits():
     assert np.all(np.abs(velocity) <= PANDA_VELOCITY_LIMITS * scale * 1.05)
     assert np.all(np.abs(acceleration) <= PANDA_ACCELERATION_LIMITS * scale * 1.1)
     assert len(positions) > 10
+
+
+def test_feasibility_margins_reject_poses_at_the_edge_of_reach_and_limits(robot_env):
+    from polarnet_ms.planning.feasibility import waypoints_reachable
+    from polarnet_ms.sim.waypoints import Waypoint, yaw_pose
+
+    kin = PandaKinematics(robot_env.unwrapped.agent.robot)
+    base = np.asarray(kin.base_pose.p)
+    reachable = lambda wps, **margins: waypoints_reachable(kin, REST_QPOS, wps, np.random.default_rng(0), **margins)  # noqa: E731
+    # Top-down poses further and further in front of the base, 15 cm above it: the last reachable one.
+    top_down = lambda x: Waypoint(sapien.Pose(base + [x, 0.0, 0.15], TOP_DOWN.q))  # noqa: E731
+    edge = max(x for x in np.arange(0.5, 1.0, 0.01) if reachable([top_down(x)]))
+    assert reachable([top_down(edge)]) and not reachable([top_down(edge)], reach_margin=0.03)
+    assert reachable([top_down(edge - 0.05)], reach_margin=0.03)
+    # A straight-line twist that takes joint 7 to within 0.1 rad of its limit.
+    start = REST_QPOS.copy()
+    start[6] = kin.upper[6] - 0.3
+    here = kin.tcp_pose(start)
+    twisted = yaw_pose([0, 0, 0], -0.2) * sapien.Pose(q=here.q)   # about world z: joint 7 turns +0.2 rad
+    path = [Waypoint(here), Waypoint(sapien.Pose(here.p, twisted.q), linear=True)]
+    assert reachable(path) and not reachable(path, joint_margin=0.15)

@@ -82,6 +82,10 @@ class RLBenchEnv(BaseEnv):
     base_rotation_bounds: tuple[float, float] = (-np.pi, np.pi)
     # The task's footprint in its own frame, ((xmin, xmax), (ymin, ymax)) metres, used for placement.
     task_bounds: tuple[tuple[float, float], tuple[float, float]] = ((-0.1, 0.1), (-0.1, 0.1))
+    # Margins of the reset's reachability check (rad from joint limits, m of extra reach), for tasks
+    # whose waypoints are predicted at reset (see polarnet_ms.planning.feasibility).
+    feasibility_joint_margin: float = 0.0
+    feasibility_reach_margin: float = 0.0
 
     # ----- hooks for tasks -------------------------------------------------------------------
     def load_task(self) -> None:
@@ -181,7 +185,8 @@ class RLBenchEnv(BaseEnv):
         for self.placement_attempts in range(1, PLACEMENT_TRIES + 1):
             self.task_pose = self._sample_task_pose(rng)
             self.success_condition = self.init_episode(self.variation, rng)
-            if waypoints_reachable(self._kinematics(), REST_QPOS, self.expert(), check_rng):
+            if waypoints_reachable(self._kinematics(), REST_QPOS, self.expert(), check_rng,
+                                   self.feasibility_joint_margin, self.feasibility_reach_margin):
                 break
         self._settle()
 
