@@ -29,38 +29,38 @@ def parse_args(argv=None) -> argparse.Namespace:
 def main(argv=None) -> int:
     args = parse_args(argv)
     import task_defs
+    from demo_gen.generate import GenerationError
+    from polarnet_ms.cli import run_command
+    from polarnet_ms.sim.render import RendererError
+
+    return run_command(lambda: generate(args), (GenerationError, RendererError, task_defs.UnknownTaskError),
+                       "finished demos are kept; run the same command again to resume")
+
+
+def generate(args) -> None:
+    import task_defs
     from demo_gen.generate import GenerationError, TaskJob, run_task, summary_line
     from polarnet_ms.parallel import make_executor
-    from polarnet_ms.sim.render import RendererError, check_renderer
+    from polarnet_ms.sim.render import check_renderer
 
-    try:
-        names = sorted(task_defs.TASKS) if args.task == "all" else [t.strip() for t in args.task.split(",") if t.strip()]
+    names = task_defs.select(args.task)
+    if args.episodes < 1 or args.workers < 1 or args.seed_start < 0:
+        raise GenerationError("--episodes and --workers must be >= 1 and --seed-start >= 0")
+    variation = None
+    if args.variation != "all":
+        if not args.variation.lstrip("-").isdigit():
+            raise GenerationError(f"--variation {args.variation!r}: give an index or 'all'")
+        variation = int(args.variation)
         for name in names:
-            task_defs.task_class(name)
-        if args.episodes < 1 or args.workers < 1 or args.seed_start < 0:
-            raise GenerationError("--episodes and --workers must be >= 1 and --seed-start >= 0")
-        variation = None
-        if args.variation != "all":
-            if not args.variation.lstrip("-").isdigit():
-                raise GenerationError(f"--variation {args.variation!r}: give an index or 'all'")
-            variation = int(args.variation)
-            for name in names:
-                count = task_defs.variation_count(name)
-                if not 0 <= variation < count:
-                    raise GenerationError(f"--variation {variation} out of range for {name} (0..{count - 1})")
-        check_renderer()
-        jobs = [TaskJob(n, args.episodes, args.seed_start, variation, args.out / n) for n in names]
-        with make_executor(args.backend, args.workers, args.ray_address) as pool:
-            for job in jobs:
-                summary = run_task(job, pool, args.workers)
-                print(summary_line(summary))
-    except (GenerationError, RendererError, task_defs.UnknownTaskError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted: finished demos are kept; run the same command again to resume", file=sys.stderr)
-        return 130
-    return 0
+            count = task_defs.variation_count(name)
+            if not 0 <= variation < count:
+                raise GenerationError(f"--variation {variation} out of range for {name} (0..{count - 1})")
+    check_renderer()
+    jobs = [TaskJob(n, args.episodes, args.seed_start, variation, args.out / n) for n in names]
+    with make_executor(args.backend, args.workers, args.ray_address) as pool:
+        for job in jobs:
+            summary = run_task(job, pool, args.workers)
+            print(summary_line(summary))
 
 
 if __name__ == "__main__":

@@ -103,9 +103,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 def _validate(args) -> tuple[list[str], list[str] | None, Path]:
     import task_defs
 
-    tasks = sorted(task_defs.TASKS) if args.tasks == "all" else [t.strip() for t in args.tasks.split(",") if t.strip()]
-    for t in tasks:
-        task_defs.task_class(t)
+    tasks = task_defs.select(args.tasks)
     if args.episodes < 1 or args.workers < 1 or args.max_steps < 1 or args.max_tries < 1:
         raise EvalError("--episodes, --workers, --max-steps and --max-tries must be >= 1")
     cameras = None
@@ -201,18 +199,15 @@ def run(args) -> dict:
 def main(argv=None) -> int:
     args = parse_args(argv)
     import task_defs
+    from polarnet_ms.cli import run_command
     from polarnet_ms.sim.render import RendererError, check_renderer
 
-    try:
+    def evaluate() -> None:
         check_renderer()
         run(args)
-    except (EvalError, RendererError, task_defs.UnknownTaskError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted: finished episodes are kept; run the same command again to resume", file=sys.stderr)
-        return 130
-    return 0
+
+    return run_command(evaluate, (EvalError, RendererError, task_defs.UnknownTaskError),
+                       "finished episodes are kept; run the same command again to resume")
 
 
 if __name__ == "__main__":

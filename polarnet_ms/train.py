@@ -334,14 +334,11 @@ def parse_args(argv: list[str] | None) -> TrainConfig:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from polarnet_ms.cli import run_command
+
     cfg = parse_args(argv)
-    try:
-        path = train(cfg)
-    except (TrainError, CacheError, DatasetError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(json.dumps({"checkpoint": str(path)}))
-    return 0
+    return run_command(lambda: print(json.dumps({"checkpoint": str(train(cfg))})), (TrainError, CacheError, DatasetError),
+                       "the last checkpoint is kept; add --resume to go on from it")
 
 
 if __name__ == "__main__":

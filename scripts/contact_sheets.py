@@ -59,7 +59,7 @@ def main() -> None:
     args = p.parse_args()
     import task_defs
 
-    tasks = sorted(task_defs.TASKS) if args.tasks == "all" else args.tasks.split(",")
+    tasks = task_defs.select(args.tasks)
     for task in tasks:
         print(sheet(task, [int(s) for s in args.seeds.split(",")], args.out))
 

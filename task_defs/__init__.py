@@ -46,6 +46,14 @@ def task_class(name: str):
     return _CLASSES[name]
 
 
+def select(spec: str) -> list[str]:
+    """Task names from a command-line list: ``"all"`` or comma-separated names (each checked)."""
+    names = sorted(TASKS) if spec == "all" else [t.strip() for t in spec.split(",") if t.strip()]
+    for name in names:
+        task_class(name)
+    return names
+
+
 def variation_count(name: str) -> int:
     return task_class(name).variation_count
 
