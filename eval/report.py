@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
+
+from polarnet_ms.jsonlog import write_json, write_text
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -76,9 +77,7 @@ def bar_chart(report: dict, path: Path, title: str) -> None:
 def write_report(out: Path, rows: list[dict], tasks: list[str], meta: dict) -> dict:
     report = dict(summarise(rows, tasks), run=meta)
     title = f"{meta['config']['agent']}: {report['episodes']} episodes"
-    for name, text in (("report.json", json.dumps(report, indent=1)), ("report.md", markdown(report, title))):
-        tmp = out / f".{name}.tmp"
-        tmp.write_text(text)
-        tmp.replace(out / name)
+    write_json(out / "report.json", report)
+    write_text(out / "report.md", markdown(report, title))
     bar_chart(report, out / "report.png", title)
     return report

@@ -33,9 +33,13 @@ def read_rows(path: Path) -> list[dict]:
     return rows
 
 
-def write_json(path: Path, data) -> None:
-    """Write a JSON document atomically (temporary file + rename): readers see the old or the new one."""
+def write_text(path: Path, text: str) -> None:
+    """Write a file atomically (temporary file + rename): readers see the old or the new one."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=1))
+    tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def write_json(path: Path, data) -> None:
+    write_text(path, json.dumps(data, indent=1))

@@ -11,6 +11,9 @@ Success: each target cap pushed more than 1 mm from its start, credited in order
 Expert, per target button: 8.3 cm above the button with the fingers nearly closed
 (close_gripper(0.1), ignore_collisions); press down until the fingertips are 1.6 cm above the
 table (ignore_collisions) — RLBench's tip height; our TCP stops 9.5 mm above the fingertips.
+The hand keeps the task's yaw up to a half turn (the same two-finger hand), the one that keeps the
+wrist joint centred: with the task's yaw alone, a far button could need joint 7 at its limit and the
+next move swung the wrist through the previous button.
 """
 
 import itertools
@@ -22,8 +25,9 @@ from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.builders import Button, build_button, set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, JointMoved
+from polarnet_ms.sim.kitchen import wrist_centred_yaw
 from polarnet_ms.sim.spawn import SpawnBoundary
-from polarnet_ms.sim.waypoints import FINGERTIP_BEYOND_TCP, TOP_DOWN, Waypoint
+from polarnet_ms.sim.waypoints import FINGERTIP_BEYOND_TCP, TOP_DOWN, Waypoint, yaw_pose
 
 BUTTON_COLORS = [c for c in COLORS if c[0] not in ("red", "lime")]
 PERMUTATIONS = list(itertools.permutations(range(len(BUTTON_COLORS)), 3))
@@ -68,9 +72,10 @@ class PushButtons(RLBenchEnv):
                             order_matters=True)
 
     def expert(self):
+        task_yaw = 2 * np.arctan2(self.task_pose.q[3], self.task_pose.q[0])
         for button in self.buttons[: self.n_targets]:
             top = button.articulation.pose.sp.p
-            orientation = (self.task_pose * TOP_DOWN).q
+            orientation = (yaw_pose([0, 0, 0], wrist_centred_yaw(task_yaw, top)) * TOP_DOWN).q
             yield Waypoint(sapien.Pose(top + [0, 0, 0.083], orientation), gripper=0.1, ignore_collisions=True,
                            name="above")
             yield Waypoint(sapien.Pose(top + [0, 0, 0.016 + FINGERTIP_BEYOND_TCP], orientation),

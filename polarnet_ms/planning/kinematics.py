@@ -55,16 +55,22 @@ class PandaKinematics:
         return q
 
     def solve(self, target: sapien.Pose, seed_q: np.ndarray, rng: np.random.Generator,
-              restarts: int = 8, accept=None, max_iterations: int = 200) -> np.ndarray | None:
+              restarts: int = 8, accept=None, max_iterations: int = 200,
+              extra_restarts: int = 24) -> np.ndarray | None:
         """IK for the TCP at world pose ``target``; first tries ``seed_q``, then random restarts.
 
         Returns the in-limits solution closest to ``seed_q`` (arm joints only) among those that
         ``accept(q)`` allows (e.g. collision-free), or None. Fingers keep ``seed_q``'s values.
+        While none is found after ``restarts``, up to ``extra_restarts`` more are tried: near the edge
+        of reach most random starts converge outside the limits or not at all (push_buttons seed 2008:
+        0 of 8 did, for a pose that 20 of 20 longer searches reached).
         """
         local = self.base_pose.inv() * target
-        seeds = [seed_q] + [self.random_configuration(rng, seed_q) for _ in range(restarts)]
         best, best_dist = None, np.inf
-        for i, start in enumerate(seeds):
+        for i in range(1 + restarts + (extra_restarts if restarts else 0)):
+            if i > restarts and best is not None:
+                break
+            start = seed_q if i == 0 else self.random_configuration(rng, seed_q)
             q, ok, _err = self.model.compute_inverse_kinematics(
                 self.tcp_index, local, initial_qpos=np.asarray(start, dtype=np.float64),
                 active_qmask=self.mask, max_iterations=max_iterations)
