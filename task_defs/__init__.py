@@ -10,10 +10,12 @@ from __future__ import annotations
 import polarnet_ms.sim  # noqa: F401  (renderer bootstrap before any env is built)
 
 from .close_jar import CloseJar
+from .light_bulb_in import LightBulbIn
 from .meat_off_grill import MeatOffGrill
 from .open_drawer import OpenDrawer
 from .push_buttons import PushButtons
 from .put_item_in_drawer import PutItemInDrawer
+from .put_money_in_safe import PutMoneyInSafe
 from .reach_and_drag import ReachAndDrag
 from .slide_block_to_color_target import SlideBlockToColorTarget
 from .stack_blocks import StackBlocks
@@ -31,6 +33,8 @@ _CLASSES = {cls.task_name: cls for cls in (
     CloseJar,
     ReachAndDrag,
     StackBlocks,
+    LightBulbIn,
+    PutMoneyInSafe,
 )}
 TASKS: dict[str, str] = {name: cls.env_id for name, cls in _CLASSES.items()}
 
