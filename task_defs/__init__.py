@@ -13,12 +13,14 @@ from .close_jar import CloseJar
 from .light_bulb_in import LightBulbIn
 from .meat_off_grill import MeatOffGrill
 from .open_drawer import OpenDrawer
+from .place_cups import PlaceCups
 from .push_buttons import PushButtons
 from .put_item_in_drawer import PutItemInDrawer
 from .put_money_in_safe import PutMoneyInSafe
 from .reach_and_drag import ReachAndDrag
 from .slide_block_to_color_target import SlideBlockToColorTarget
 from .stack_blocks import StackBlocks
+from .stack_cups import StackCups
 from .sweep_to_dustpan_of_size import SweepToDustpanOfSize
 from .turn_tap import TurnTap
 
@@ -35,6 +37,8 @@ _CLASSES = {cls.task_name: cls for cls in (
     StackBlocks,
     LightBulbIn,
     PutMoneyInSafe,
+    StackCups,
+    PlaceCups,
 )}
 TASKS: dict[str, str] = {name: cls.env_id for name, cls in _CLASSES.items()}
 
