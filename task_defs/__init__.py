@@ -10,11 +10,15 @@ from __future__ import annotations
 import polarnet_ms.sim  # noqa: F401  (renderer bootstrap before any env is built)
 
 from .close_jar import CloseJar
+from .insert_onto_square_peg import InsertOntoSquarePeg
 from .light_bulb_in import LightBulbIn
 from .meat_off_grill import MeatOffGrill
 from .open_drawer import OpenDrawer
 from .place_cups import PlaceCups
+from .place_shape_in_shape_sorter import PlaceShapeInShapeSorter
+from .place_wine_at_rack_location import PlaceWineAtRackLocation
 from .push_buttons import PushButtons
+from .put_groceries_in_cupboard import PutGroceriesInCupboard
 from .put_item_in_drawer import PutItemInDrawer
 from .put_money_in_safe import PutMoneyInSafe
 from .reach_and_drag import ReachAndDrag
@@ -33,12 +37,16 @@ _CLASSES = {cls.task_name: cls for cls in (
     TurnTap,
     PutItemInDrawer,
     CloseJar,
+    LightBulbIn,
     ReachAndDrag,
     StackBlocks,
-    LightBulbIn,
-    PutMoneyInSafe,
     StackCups,
     PlaceCups,
+    PutMoneyInSafe,
+    PlaceWineAtRackLocation,
+    PutGroceriesInCupboard,
+    PlaceShapeInShapeSorter,
+    InsertOntoSquarePeg,
 )}
 TASKS: dict[str, str] = {name: cls.env_id for name, cls in _CLASSES.items()}
 

@@ -23,7 +23,7 @@ by area and try it, re-choosing while its spot search fails.
 import numpy as np
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import build_cube, raised, sensor_box, task_local, yaw_of
+from polarnet_ms.sim.blocks import build_cube, nearest_equivalent, raised, sensor_box, task_local, yaw_of
 from polarnet_ms.sim.builders import build_static_box, set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, DetectedSeveral, NothingGrasped
@@ -45,11 +45,6 @@ RELEASE_Z, LEVEL_STEP, DROP = 0.155, 0.06, 0.05  # RLBench: platform_z + 0.08 + 
 def target_spec(variation: int) -> tuple[int, int]:
     """(colour index, block count)."""
     return variation // 3, 2 + variation % 3
-
-
-def nearest_equivalent(yaw: float, reference: float, period: float = np.pi / 2) -> float:
-    """The yaw equal to ``yaw`` modulo ``period`` closest to ``reference``."""
-    return reference + (yaw - reference + period / 2) % period - period / 2
 
 
 def grasp_yaw(block_yaw: float, towards_platform: float) -> float:

@@ -69,6 +69,11 @@ def yaw_of(pose: sapien.Pose) -> float:
     return float(np.arctan2(x_axis[1], x_axis[0]))
 
 
+def nearest_equivalent(yaw: float, reference: float, period: float = np.pi / 2) -> float:
+    """The yaw equal to ``yaw`` modulo ``period`` closest to ``reference``."""
+    return reference + (yaw - reference + period / 2) % period - period / 2
+
+
 def add_posed_box(builder, pose: sapien.Pose, size, rgb, collision: bool = True, density: float = 1000.0,
                   friction: float | None = None) -> None:
     """A box of edge lengths ``size`` (3,) at ``pose`` in an actor builder's frame (visual, and

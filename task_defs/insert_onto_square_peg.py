@@ -1,0 +1,108 @@
+"""insert_onto_square_peg — slide the square ring onto the pillar (spoke) of the named colour.
+
+Variations (20, RLBench order): the target pillar's colour is ``COLORS[index]``.
+Randomisation: which of the three pillars is the target (uniform); the other two get two distinct
+colours drawn from the 19 others; the ring is sampled on a 0.40 x 0.20 m boundary centred at
+(0, 0.10) (yaw +-pi); whole-task yaw +-pi.
+Scene: a static grey base 0.40 x 0.10 x 0.02 m at (0, -0.075) with three static square pillars,
+0.025 x 0.025 x 0.12 m (tops 0.14 m above the table), at x = -0.125, 0, 0.125; a dynamic light-blue
+(0.23, 0.75, 1.0) square ring, 0.05 m outside, 0.033 m inside (4 mm play on every side of a
+pillar), 1 cm tall, 20 g.
+Success: the ring overlaps all four of RLBench's detectors around the target pillar's foot (thin
+boxes 0.04 x 0.01 m, 0.05 m tall from the table, at (0, +0.02), (0, -0.023), (-0.02, -0.005),
+(+0.02, -0.005) from its axis), i.e. it encircles the pillar down on the base.
+Expert (5 waypoints, RLBench's): 0.10 m above the ring, open; at the ring, the open fingers
+straddling it and closing on two opposite outer faces, fingertips 3 mm above the table, close
+(ignore_collisions); lift to 0.22 m (ignore_collisions); 0.217 m above the target pillar, the ring
+turned square to it; down to 0.129 m, the ring 2.35 cm below the pillar's top, open
+(ignore_collisions, linear). Each carry pose comes from the ring's pose in the hand just before
+the move. The fingers close across the pair of faces whose normal is nearer the task's x (the
+20 cm wide hand then stays clear of the pillars), the hand turned either way round, whichever
+keeps the wrist joint nearer its centre over the turn to the pillar.
+
+Deviations: heights are our TCP's (the finger pads' centre), not RLBench's tip. RLBench attaches
+the ring to the hand; here it is held by friction, so the grasp ignores collisions (the
+fingertips pass within the planner's margin of the table) and the final descent is a straight
+line; the ring's island is solved with more PhysX iterations (``shapes.GRIPPED_SOLVER_ITERATIONS``)
+so that the pinch converges. The ring's inner size is not in the spec; ours leaves 4 mm of play.
+"""
+
+import numpy as np
+
+from polarnet_ms.sim.base_env import RLBenchEnv, register_task
+from polarnet_ms.sim.blocks import nearest_equivalent, raised, sensor_box, task_local, yaw_of
+from polarnet_ms.sim.builders import set_color
+from polarnet_ms.sim.colors import COLORS
+from polarnet_ms.sim.conditions import ConditionSet, DetectedIn
+from polarnet_ms.sim.shapes import PEG, RING, build_peg_base, build_square_ring, carry_held, carry_wrist_yaw
+from polarnet_ms.sim.spawn import SpawnBoundary
+from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint, yaw_pose
+
+BASE_Y = -0.075
+BOUNDARY_CENTRE, BOUNDARY_HALF = (0.0, 0.10), (0.20, 0.10)
+# RLBench's four detectors around the pillar's axis: (x, y) offset, footprint (x, y); 0.05 m tall.
+DETECTORS = [((0.0, 0.02), (0.04, 0.01)), ((0.0, -0.023), (0.04, 0.01)),
+             ((-0.02, -0.005), (0.01, 0.04)), ((0.02, -0.005), (0.01, 0.04))]
+DETECTOR_HEIGHT = 0.05
+GRASP_Z = 0.0125                        # TCP above the table: fingertips 3 mm above it
+ABOVE, LIFT_Z, ABOVE_PILLAR_Z, RELEASE_Z = 0.10, 0.22, 0.217, 0.129
+
+
+@register_task("InsertOntoSquarePeg-v1")
+class InsertOntoSquarePeg(RLBenchEnv):
+    task_name = "insert_onto_square_peg"
+    variation_count = 20
+    task_bounds = ((-0.20, 0.20), (-0.125, 0.20))  # the base and the ring's boundary
+
+    def load_task(self):
+        self.base, self.pillars = build_peg_base(self.scene, "square_base")
+        self.ring = build_square_ring(self.scene, "square_ring")
+
+    @classmethod
+    def instructions(cls, variation):
+        colour = COLORS[variation][0]
+        return [f"put the ring on the {colour} spoke", f"slide the ring onto the {colour} colored spoke",
+                f"place the ring onto the {colour} spoke"]
+
+    def init_episode(self, variation, rng):
+        self.base.set_pose(task_local(self.task_pose, (0.0, BASE_Y, 0.0)))
+        for x, pillar in zip(PEG.pillar_x, self.pillars):
+            pillar.set_pose(task_local(self.task_pose, (x, BASE_Y, PEG.base[2])))
+        self.target = int(rng.integers(len(self.pillars)))
+        others = rng.choice([i for i in range(len(COLORS)) if i != variation], size=2, replace=False)
+        colours = iter(int(i) for i in others)
+        for k, pillar in enumerate(self.pillars):
+            set_color(pillar, COLORS[variation if k == self.target else next(colours)][1])
+        boundary = SpawnBoundary(centre=BOUNDARY_CENTRE, half_size=BOUNDARY_HALF)
+        xy, yaw = boundary.sample(rng, (RING.outer / 2, RING.outer / 2))
+        self.ring.set_pose(task_local(self.task_pose, (xy[0], xy[1], RING.height / 2), yaw))
+        self.ring.set_linear_velocity(np.zeros(3))
+        self.ring.set_angular_velocity(np.zeros(3))
+        axis = (PEG.pillar_x[self.target], BASE_Y)
+        return ConditionSet([DetectedIn(self.ring, sensor_box(self.task_pose, (axis[0] + dx, axis[1] + dy), size, 0.0,
+                                                              DETECTOR_HEIGHT))
+                             for (dx, dy), size in DETECTORS])
+
+    def graspable(self):
+        return [self.ring]
+
+    def expert(self):
+        ring = self.ring.pose.sp
+        pillar = task_local(self.task_pose, (PEG.pillar_x[self.target], BASE_Y, 0.0))
+        target_yaw = nearest_equivalent(yaw_of(pillar), yaw_of(ring), np.pi / 2)  # square to the pillar
+        turn = target_yaw - yaw_of(ring)
+        # TOP_DOWN closes the fingers along the hand's y: across the ring's x or its y faces, the pair
+        # whose normal is nearer the task's x, so that the 20 cm wide hand stays clear of the pillars.
+        closing = nearest_equivalent(yaw_of(ring), yaw_of(self.task_pose), np.pi / 2)
+        yaw, _ = carry_wrist_yaw(closing - np.pi / 2, ring.p, pillar.p, turn)
+        grasp = yaw_pose([ring.p[0], ring.p[1], self.task_pose.p[2] + GRASP_Z], yaw) * TOP_DOWN
+        yield Waypoint(raised(grasp, ABOVE), gripper=1.0, name="above_ring")
+        yield Waypoint(grasp, gripper=0.0, ignore_collisions=True, name="grasp")
+        yield Waypoint(raised(grasp, LIFT_Z - GRASP_Z), ignore_collisions=True, name="lift")
+        # The ring's frame over the pillar when the TCP would be at task height tcp_z with the planned grasp.
+        over = lambda tcp_z: [*pillar.p[:2], self.task_pose.p[2] + tcp_z - GRASP_Z + RING.height / 2]  # noqa: E731
+        yield Waypoint(carry_held(self.agent, self.ring, grasp, ring, over(ABOVE_PILLAR_Z), target_yaw),
+                       name="above_pillar")
+        yield Waypoint(carry_held(self.agent, self.ring, grasp, ring, over(RELEASE_Z), target_yaw), gripper=1.0,
+                       ignore_collisions=True, linear=True, name="release")
+

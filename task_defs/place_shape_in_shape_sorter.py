@@ -1,0 +1,145 @@
+"""place_shape_in_shape_sorter ("sort shape") — put the named shape through its hole in the sorter.
+
+Variations (5, RLBench order): cube, cylinder, triangular prism, star, moon.
+Randomisation: all five shapes are sampled on a 0.421 x 0.3005 m boundary centred at (0, 0.125)
+(yaw +-pi, centres at least 0.05 m apart); whole-task yaw +-pi.
+Scene: a static shape-sorter box at (0, -0.15): a 0.20 x 0.20 m plate, 1 cm thick, its top 0.13 m
+above the table, on four walls. Its holes (task frame, RLBench's drop points): star (0, -0.149),
+moon (0.059, -0.202) turned 130 deg, triangular prism (0.050, -0.095), cube (-0.049, -0.101),
+cylinder (-0.050, -0.198); each is its shape's footprint grown by 2 mm on every side, cut
+through the plate as convex pieces. Five dynamic prisms standing on the table: a 4.18 cm cube
+(0, 0.85, 1), a 4.75 cm x 4.18 cm cylinder (24 sides, (1, 0.41, 1)), a triangular prism of side
+4.6 cm (4.0 cm high triangle), 3.9 cm long ((1, 0.7, 0.7)), a five-pointed star 5.3 cm across
+with blunted tips, 3.5 cm thick (yellow), and a 6 x 4 cm crescent moon, 3.5 cm thick, with a
+2.2 cm flat at the bottom of its bite (light green).
+Success: the shape overlaps a 0.16 x 0.16 m box under the sorter's centre, from the table up
+0.10 m, i.e. it is inside the sorter (RLBench: no NothingGrasped).
+Expert (5 waypoints, RLBench's): 7.5 cm above the grasp; the grasp, top-down with the fingers
+across the shape 1.2 cm below its top, close (ignore_collisions); lift until the TCP is 6.4 cm
+above the plate (ignore_collisions); 5 cm above the drop pose; the drop pose, the shape turned to
+its hole (modulo its symmetry) with its bottom 8 mm into the hole (the arm stops ~3 mm short),
+open (ignore_collisions, linear). Each carry pose comes from the shape's pose in the hand just
+before the move. Of the grasps across the shape (between faces; vertex to opposite side; tip
+against opposite tip; any way for the cylinder; from the moon's back into its bite) the expert
+takes one whose 21 cm wide hand and fingers clear the sorter and whose open fingers clear the
+other shapes, keeping the wrist joint nearest its centre over the turn to the hole; if all are
+blocked it falls back on worse grasps (the cube edge to edge, the moon across its horns' roots).
+
+Deviations: the cylinder is 4.75 cm across (RLBench 4.55 cm) so that it cannot pass the cube's
+hole, which a 2 mm clearance would otherwise allow; RLBench's cylinder starts tilted and falls
+during the settling steps, ours stands upright. The star's tips and the moon's bite are flattened
+where the finger pads press (a pad on a sharp edge jitters and flings the shape when it opens).
+RLBench attaches the grasped shape to the hand; here it is held by friction, so the lift clears
+the sorter (RLBench lifts 7.5 cm, below the sorter's top, and then plans round it: our arm's
+tracking lag cut that corner and knocked the shape out of the fingers), and the drop goes
+straight down (linear) to put the shape's bottom into its hole before the fingers open. The
+sorter's top height (RLBench's proxy geometry is ambiguous between 0.085 and 0.14 m) and the
+star's and moon's thickness are our choices.
+"""
+
+import numpy as np
+
+from polarnet_ms.sim.base_env import RLBenchEnv, register_task
+from polarnet_ms.sim.blocks import nearest_equivalent, raised, sensor_box, task_local, yaw_of
+from polarnet_ms.sim.conditions import DetectedIn
+from polarnet_ms.sim.shapes import (SORTER, SORTER_SHAPES, build_shape_sorter, build_sorter_shape, carry_held,
+                                    carry_wrist_yaw, offset_polygon, placed)
+from polarnet_ms.sim.spawn import SpawnBoundary
+from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint, yaw_pose
+
+OPTIONS = ("cube", "cylinder", "triangular prism", "star", "moon")
+SORTER_AT = np.array([0.0, -0.15])
+HOLES = {"star": (0.0, -0.149, np.pi / 2), "moon": (0.059, -0.202, np.deg2rad(130.0)),   # (x, y, yaw), task frame
+         "triangular prism": (0.050, -0.095, 0.0), "cube": (-0.049, -0.101, 0.0), "cylinder": (-0.050, -0.198, 0.0)}
+HOLE_CLEARANCE = 0.002
+BOUNDARY_CENTRE, BOUNDARY_HALF, MIN_DISTANCE = (0.0, 0.125), (0.2105, 0.15025), 0.05
+SUCCESS_EDGE, SUCCESS_HEIGHT = 0.16, 0.10
+ABOVE, ABOVE_HOLE = 0.075, 0.05
+GRIP_BELOW_TOP = 0.012
+LIFT_ABOVE_PLATE = 0.064      # TCP above the plate after the lift: the shapes' bottoms clear it by 3.5 cm or more
+DROP_DEPTH = 0.008            # the shape's bottom below the plate's top when released (~3 mm less: the arm lags)
+# Points of the open fingers (4-6 cm from the TCP, 1.1 cm either side) and of the hand's body (21 x
+# 6.4 cm), in the hand's (closing, across) plane.
+FINGERS = np.array([[sign * r, a] for sign in (-1, 1) for r in (0.04, 0.05, 0.06) for a in (-0.011, 0.0, 0.011)])
+HAND = np.array([[r, a] for r in np.linspace(-0.105, 0.105, 8) for a in (-0.032, 0.0, 0.032)])
+HAND_CLEARANCE = 0.003
+
+
+def hole_footprint(name: str) -> np.ndarray:
+    """The hole for shape ``name`` in the sorter frame."""
+    x, y, yaw = HOLES[name]
+    return placed(offset_polygon(SORTER_SHAPES[name].footprint, HOLE_CLEARANCE), np.array([x, y]) - SORTER_AT, yaw)
+
+
+@register_task("PlaceShapeInShapeSorter-v1")
+class PlaceShapeInShapeSorter(RLBenchEnv):
+    task_name = "place_shape_in_shape_sorter"
+    variation_count = 5
+    task_bounds = ((-0.2105, 0.2105), (-0.25, 0.27525))  # the sorter and the spawn boundary
+
+    def load_task(self):
+        self.sorter = build_shape_sorter(self.scene, "shape_sorter", [hole_footprint(n) for n in OPTIONS])
+        self.shapes = [build_sorter_shape(self.scene, SORTER_SHAPES[name]) for name in OPTIONS]
+
+    @classmethod
+    def instructions(cls, variation):
+        shape = OPTIONS[variation]
+        return [f"put the {shape} in the shape sorter", f"pick up the {shape} and put it in the sorter",
+                f"place the {shape} into its slot in the shape sorter", f"slot the {shape} into the shape sorter"]
+
+    def init_episode(self, variation, rng):
+        self.sorter.set_pose(task_local(self.task_pose, (*SORTER_AT, 0.0)))
+        boundary = SpawnBoundary(centre=BOUNDARY_CENTRE, half_size=BOUNDARY_HALF)
+        for name, actor in zip(OPTIONS, self.shapes):
+            spec = SORTER_SHAPES[name]
+            xy, yaw = boundary.sample(rng, np.abs(spec.footprint).max(axis=0), min_distance=MIN_DISTANCE)
+            actor.set_pose(task_local(self.task_pose, (xy[0], xy[1], spec.height / 2), yaw))
+            actor.set_linear_velocity(np.zeros(3))
+            actor.set_angular_velocity(np.zeros(3))
+        inside = sensor_box(self.task_pose, SORTER_AT, (SUCCESS_EDGE, SUCCESS_EDGE), 0.0, SUCCESS_HEIGHT)
+        return DetectedIn(self.shapes[variation], inside)
+
+    def graspable(self):
+        return list(self.shapes)
+
+    def hand_gaps(self, tcp_xy, hand_yaw: float) -> tuple[float, float]:
+        """Smallest gaps (m) at the grasp of a top-down hand at world ``tcp_xy`` turned ``hand_yaw``:
+        (its fingers and 21 cm wide body to the sorter, its open fingers to the other shapes'
+        circumcircles)."""
+        closing = hand_yaw + np.pi / 2        # TOP_DOWN closes along the hand's y
+        c, s = np.cos(closing), np.sin(closing)
+        fingers, hand = (np.asarray(tcp_xy) + points @ np.array([[c, s], [-s, c]]) for points in (FINGERS, HAND))
+        local = placed(np.vstack([fingers, hand]) - self.task_pose.p[:2], (0.0, 0.0), -yaw_of(self.task_pose))
+        to_sorter = np.linalg.norm(np.maximum(np.abs(local - SORTER_AT) - SORTER.size / 2, 0.0), axis=1).min()
+        to_shapes = min((np.linalg.norm(fingers - actor.pose.sp.p[:2], axis=1) - SORTER_SHAPES[name].radius).min()
+                        for name, actor in zip(OPTIONS, self.shapes) if name != OPTIONS[self.variation])
+        return float(to_sorter), float(to_shapes)
+
+    def expert(self):
+        name = OPTIONS[self.variation]
+        spec, shape = SORTER_SHAPES[name], self.shapes[self.variation]
+        pose = shape.pose.sp
+        hole_x, hole_y, hole_yaw = HOLES[name]
+        hole = task_local(self.task_pose, (hole_x, hole_y, 0.0), hole_yaw)
+        target_yaw = nearest_equivalent(yaw_of(hole), yaw_of(pose), spec.period)  # the shape's yaw in its hole
+        turn = target_yaw - yaw_of(pose)
+        candidates = []   # (hand blocked by the sorter, fingers by a shape, strain or -gap, hand yaw, TCP xy)
+        for axis in spec.grip_axes + spec.fallback_axes:
+            if axis in spec.fallback_axes and not all(c[0] or c[1] for c in candidates):
+                break
+            centre = (pose * yaw_pose([*spec.grip_centre(axis), 0.0], 0.0)).p[:2]
+            yaw, strain = carry_wrist_yaw(yaw_of(pose) + axis - np.pi / 2, centre, hole.p[:2], turn)
+            to_sorter, to_shapes = self.hand_gaps(centre, yaw)
+            blocked = (to_sorter < HAND_CLEARANCE, to_shapes < HAND_CLEARANCE)
+            candidates.append((*blocked, -to_shapes if blocked[1] else strain, yaw, centre))
+        *_, yaw, centre = min(candidates, key=lambda c: c[:3])
+        grasp = yaw_pose([centre[0], centre[1], self.task_pose.p[2] + spec.height - GRIP_BELOW_TOP], yaw) * TOP_DOWN
+        yield Waypoint(raised(grasp, ABOVE), name="above_shape")
+        yield Waypoint(grasp, gripper=0.0, ignore_collisions=True, name="grasp")
+        lift_z = self.task_pose.p[2] + SORTER.top + LIFT_ABOVE_PLATE
+        yield Waypoint(raised(grasp, lift_z - grasp.p[2]), ignore_collisions=True, name="lift")
+        # The shape's frame when its bottom is DROP_DEPTH into its hole.
+        drop_at = [*hole.p[:2], self.task_pose.p[2] + SORTER.top - DROP_DEPTH + spec.height / 2]
+        drop = lambda: carry_held(self.agent, shape, grasp, pose, drop_at, target_yaw)  # noqa: E731
+        yield Waypoint(raised(drop(), ABOVE_HOLE), name="above_hole")
+        yield Waypoint(drop(), gripper=1.0, ignore_collisions=True, linear=True, name="drop")

@@ -1,0 +1,127 @@
+"""place_wine_at_rack_location — lay the wine bottle in the left, middle or right slot of the rack.
+
+Variations (3, RLBench order): 0 middle, 1 left, 2 right (slot x = 0.051, 0.170, -0.065 in the
+task frame; left is farther from the robot).
+Randomisation: none inside the task; whole-task yaw in [-pi/4, pi/4].
+Scene: a dynamic wine bottle (6 cm wide, 24.7 cm tall, 0.15 kg; a body, a conical shoulder and
+a 2.7 cm neck) standing at (0.099, -0.284); a static wooden rack 0.355 m along x spanning y 0.155
+.. 0.395: per slot two upright 1 x 24 x 5 cm plates on 4 cm cross beams, 4 cm apart, so a bottle
+lies along y on their inner top edges with its axis at z 0.113; a back board and two end posts.
+Success: nothing grasped AND the bottle overlaps the chosen slot's sensor, a horizontal cylinder
+of radius 0.02 m along y from 0.175 to 0.375 at z 0.113 (RLBench's ``success_<location>``).
+Expert (5 waypoints, as RLBench's): 7 cm before the neck, the hand horizontal, open; at the neck
+0.222 m up, close; lift 2.5 cm (ignore_collisions); in front of the slot at (x_slot, -0.08,
+0.174), the hand turned to point down so the bottle lies along +y, bottom first, sloping 5 deg
+down to its bottom; slide along +y to (x_slot, 0.15, 0.174) (ignore_collisions), open: the
+bottle drops 4-6 cm onto the slot's plates. If the bottle has sagged in the grip, the slide is
+raised so the bottle's bottom stays at its planned height (0.155) above the plates.
+Deviations: RLBench attaches the grasped bottle; here the pads hold its neck by friction (a light
+0.15 kg bottle, its island solved with 40 PhysX position iterations, sags 0-3 deg in the grip).
+So the turn to the slot is planned with collision checks, the held bottle counted (RLBench
+ignores collisions there and its attached bottle may pass through the table), and the slide's
+height follows the bottle's measured slope (up to 0.21 m for a 15 deg sag, seen in ~2 % of
+episodes). The approach starts 7 cm (RLBench 5 cm) from the neck: a planned path to 5 cm passes
+close enough for the arm's tracking lag to knock the bottle over. RLBench tips the
+hand 15 deg, which puts the bottle's bottom rim level with the plates' tops: ours slopes 5 deg so
+the bottle clears them by 3.5 cm while it slides in, and it stops at y -0.08 (RLBench -0.05) in
+front of the slot so its bottom is clear of the rack. RLBench approaches the neck along the task's +x; the
+neck is round, so ours approaches along the line from the robot base to the neck turned 20 deg
+anticlockwise, where the arm's IK converges from its start (measured: 59 of 60 placements at
+15 deg, 35 of 60 along the task's +x); the bottle then lies in the hand the same way. The rack is
+our design at RLBench's slot positions and plate sizes (its visual meshes are not reused).
+"""
+
+import numpy as np
+import sapien
+from scipy.spatial.transform import Rotation
+
+from polarnet_ms.sim.base_env import ROBOT_BASE, RLBenchEnv, register_task
+from polarnet_ms.sim.blocks import task_local
+from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
+from polarnet_ms.sim.shelves import BOTTLE, RACK, build_wine_bottle, build_wine_rack
+from polarnet_ms.sim.waypoints import Waypoint
+
+OPTIONS = ("middle", "left", "right")
+BOTTLE_AT = (0.099, -0.284)                      # bottle bottom centre, task frame
+GRASP_Z, APPROACH, LIFT = 0.222, 0.07, 0.025     # neck grasp height; approach distance; lift
+SLOT_TCP_Z, SLOT_FRONT_Y, SLOT_IN_Y = 0.174, -0.08, 0.15
+SLOPE = np.deg2rad(5.0)                          # the carried bottle's slope down towards its bottom
+SENSOR_Y, SENSOR_RADIUS, SENSOR_HALF_LENGTH = 0.275, 0.02, 0.10
+ALONG_TASK_Y = sapien.Pose(q=[np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0])   # cylinder axis z -> y
+
+
+def hand_along(approach, bottom) -> sapien.Pose:
+    """TCP rotation with its approach (tool z) along ``approach`` and the bottle's axis, towards
+    its bottom, along tool x (the fingers then close along tool y)."""
+    z, x = np.asarray(approach, dtype=np.float64), np.asarray(bottom, dtype=np.float64)
+    qx, qy, qz, qw = Rotation.from_matrix(np.column_stack([x, np.cross(z, x), z])).as_quat()
+    return sapien.Pose(q=[qw, qx, qy, qz])
+
+
+# In the task frame: approach down, tipped SLOPE towards -y, the bottle's bottom towards +y sloping down.
+INTO_SLOT = hand_along((0.0, -np.sin(SLOPE), -np.cos(SLOPE)), (0.0, np.cos(SLOPE), -np.sin(SLOPE)))
+# The side grasp's approach, horizontal: the direction from the robot base to the neck turned this
+# much anticlockwise (RLBench: the task's +x). From the arm's start, IK converged for 59 of 60
+# placements at 15 deg, 56 at 30 deg, 35 along the task's +x.
+APPROACH_TURN = np.deg2rad(20.0)
+
+
+def side_grasp(neck) -> sapien.Pose:
+    """World TCP rotation for a horizontal grasp of the neck at world ``neck`` (3,), bottom down."""
+    radial = np.asarray(neck[:2]) - np.asarray(ROBOT_BASE[:2])
+    heading = np.arctan2(radial[1], radial[0]) + APPROACH_TURN
+    return hand_along((np.cos(heading), np.sin(heading), 0.0), (0.0, 0.0, -1.0))
+
+
+@register_task("PlaceWineAtRackLocation-v1")
+class PlaceWineAtRackLocation(RLBenchEnv):
+    task_name = "place_wine_at_rack_location"
+    variation_count = 3
+    base_rotation_bounds = (-np.pi / 4, np.pi / 4)
+    task_bounds = ((RACK.x_range[0], RACK.x_range[1]), (BOTTLE_AT[1] - BOTTLE.body_radius, RACK.back_y + 0.01))
+
+    def load_task(self):
+        self.bottle = build_wine_bottle(self.scene)
+        self.rack = build_wine_rack(self.scene)
+
+    @classmethod
+    def instructions(cls, variation):
+        option = OPTIONS[variation]
+        return [f"stack the wine bottle to the {option} of the rack",
+                f"slide the bottle onto the {option} part of the rack",
+                f"put the wine on the {option}",
+                f"leave the wine on the {option} section of the shelf",
+                f"grasp the bottle and put it away on the {option}"]
+
+    def init_episode(self, variation, rng):
+        self.rack.set_pose(self.task_pose)
+        self.bottle.set_pose(task_local(self.task_pose, (*BOTTLE_AT, 0.0)))
+        self.bottle.set_linear_velocity(np.zeros(3))
+        self.bottle.set_angular_velocity(np.zeros(3))
+        slot = task_local(self.task_pose, (RACK.slot_x[variation], SENSOR_Y, RACK.slot_z)) * ALONG_TASK_Y
+        sensor = Volume(slot, radius=SENSOR_RADIUS, half_height=SENSOR_HALF_LENGTH)
+        return ConditionSet([NothingGrasped(self.agent, self.graspable()), DetectedIn(self.bottle, sensor)])
+
+    def graspable(self):
+        return [self.bottle]
+
+    def expert(self):
+        neck = (self.bottle.pose.sp * sapien.Pose(p=[0.0, 0.0, GRASP_Z])).p     # world (3,)
+        grasp = side_grasp(neck)
+        approach = grasp.to_transformation_matrix()[:3, 2]
+        yield Waypoint(sapien.Pose(neck - APPROACH * approach, grasp.q), gripper=1.0, name="before_neck")
+        yield Waypoint(sapien.Pose(neck, grasp.q), gripper=0.0, name="grasp_neck")
+        yield Waypoint(sapien.Pose(neck + [0.0, 0.0, LIFT], grasp.q), ignore_collisions=True, name="lift")
+        x_slot = RACK.slot_x[self.variation]
+        yield Waypoint(task_local(self.task_pose, (x_slot, SLOT_FRONT_Y, SLOT_TCP_Z)) * INTO_SLOT, name="before_slot")
+        yield Waypoint(task_local(self.task_pose, (x_slot, SLOT_IN_Y, self._slide_height())) * INTO_SLOT, gripper=1.0,
+                       ignore_collisions=True, name="into_slot")
+
+    def _slide_height(self) -> float:
+        """Task-frame TCP height for the slide that keeps the bottle's bottom at its planned height
+        (SLOPE below the TCP) however far it has sagged in the grip since the grasp; the planned
+        height while it is not held (the reset's reachability check)."""
+        if not bool(self.agent.is_grasping(self.bottle)[0]):
+            return SLOT_TCP_Z
+        tcp, bottom = (self.task_pose.inv() * pose for pose in (self.agent.tcp.pose.sp, self.bottle.pose.sp))
+        return max(SLOT_TCP_Z, SLOT_TCP_Z - GRASP_Z * np.sin(SLOPE) + tcp.p[2] - bottom.p[2])

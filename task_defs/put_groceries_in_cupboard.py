@@ -1,0 +1,179 @@
+"""put_groceries_in_cupboard — put the named grocery item on the cupboard's bottom shelf.
+
+Variations (9, RLBench order): the item, ``GROCERY_NAMES[i]`` = crackers, chocolate jello,
+strawberry jello, soup, tuna, spam, coffee, mustard, sugar.
+Randomisation: all nine items are sampled on one boundary in front of the cupboard (task x
+-0.26 .. -0.03, y -0.36 .. 0.36; yaw +-pi, centres at least 0.1 m apart, footprints apart; a
+fresh boundary when one fills up), the target first; a taller item is re-sampled where it would
+stand under the hand's body over the target (fingers across the target's y, 1 cm margin).
+Whole-task yaw in [-1, 1] rad.
+Scene (RLBench's model is unavailable; this is our design): nine dynamic items standing upright,
+each at most 7 cm across the axis the fingers close on: boxes of crackers (12 x 5 x 14 cm),
+chocolate jello (8.5 x 3.5 x 7), strawberry jello (7.5 x 3 x 6), spam (9.5 x 5 x 8.5) and sugar
+(9 x 4 x 13.5); cans of soup (6.4 cm wide, 9.5 tall), tuna (6.4, 3.4) and coffee (6.8, 12); a
+mustard bottle (8.5 x 5 x 12 with a cap). An open-fronted cupboard on legs, its front facing the
+task's -x at x 0.08: 0.26 m deep, 0.46 m wide, its bottom shelf (the floor) 0.30 m above the
+table and 0.46 m of headroom under its roof (top 0.775 m). RLBench's keyframes rise to 0.64 m
+above the table, so its cupboard is elevated; ours has the headroom for the hand, wrist and
+forearm above an item set on the shelf (the wrist rises 0.30 m above the TCP). Its back is open
+above a 4 cm rail, so the front camera, behind it, sees through to the robot.
+Success: nothing grasped AND the item overlaps the ``success`` box on the bottom shelf (the
+interior's floor area, 0.10 m tall).
+Expert (5 waypoints; RLBench's are unknown beyond wp1 being the item's grasp point): 10 cm above
+the item's grasp point, open; top-down at the grasp point (2 cm under the top, half way up
+short items), fingers across the item, close (ignore_collisions); lift to 5 cm above the entry
+height (ignore_collisions); 12 cm in front of the cupboard at the entry height (item bottom
+1.5 cm above the shelf), the fingers closing along the task's y; straight in to 8 cm behind
+the front (linear, ignore_collisions), open. A box is gripped across its thin side; a can along
+the one of 12 finger lines that keeps the hand's body farthest from taller items nearby. Of the
+two hand yaws for that line (flipped by pi) the expert takes the one that keeps the wrist joint
+centred over the turn to the cupboard.
+Deviations: RLBench samples the items over its whole workspace; ours lie on the table in front
+of the cupboard (a spot under or behind it could not be reached). The sizes and colours are ours.
+RLBench attaches a grasped item; here the pads hold it by friction. Our highest keyframe (the
+lift, 0.33-0.49 m above the table) stays below RLBench's 0.64 m: a higher shelf would need more
+headroom above it than a cupboard on a table plausibly has, and the arm cannot reach top-down
+much above 0.5 m at the cupboard's distance (the items go 8 cm behind the front: reachable for 3
+of 4 sampled placements, 1 of 4 at 11 cm). With the items only 0.1 m apart, the hand's 21 cm
+wide body landed on a taller neighbour on the target's finger line in ~8 % of episodes (RLBench's
+attached grasp ignores such collisions), hence the spawn rule keeping that spot free.
+"""
+
+import numpy as np
+import sapien
+
+from polarnet_ms.sim.base_env import RLBenchEnv, register_task
+from polarnet_ms.sim.blocks import sensor_box, task_local, yaw_of
+from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped
+from polarnet_ms.sim.kitchen import wrist_centred_yaw
+from polarnet_ms.sim.shelves import CUPBOARD, GROCERIES, build_cupboard, build_grocery
+from polarnet_ms.sim.spawn import BoundaryError, SpawnBoundary
+from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint, yaw_pose
+
+GROCERY_NAMES = tuple(GROCERIES)
+SPAWN_CENTRE, SPAWN_HALF = (-0.145, 0.0), (0.115, 0.36)
+MIN_DISTANCE = 0.1
+SPAWN_TRIES = 20                   # fresh boundaries before giving up (RLBench retries the episode)
+SENSOR_HEIGHT = 0.10
+ABOVE, LIFT = 0.10, 0.05           # pre-grasp height over the grasp point; lift over the entry height
+ENTRY_GAP = 0.015                  # item bottom over the shelf while it goes in
+BEFORE_FRONT, BEHIND_FRONT = 0.12, 0.08
+# The Panda hand's body above a top-down TCP: half extents along the finger line and across it,
+# and its bottom's height over the TCP.
+HAND_HALF_ALONG, HAND_HALF_ACROSS, HAND_BOTTOM = 0.104, 0.032, 0.038
+CAN_YAWS = 12                      # hand yaws tried around a can (every 15 deg)
+HAND_MARGIN = 0.01                 # spawn: taller items keep this clear of the hand over the target
+
+
+def half_turn(angle: float) -> float:
+    """``angle`` wrapped into [-pi/2, pi/2): the smallest turn that gives the same finger line."""
+    return float((angle + np.pi / 2) % np.pi - np.pi / 2)
+
+
+def hand_clearance(yaw: float, grasp, others) -> float:
+    """Smallest gap (m) between the hand's body, top-down at ``grasp`` (3,) turned ``yaw`` (its
+    fingers close along yaw + pi/2), and the items in ``others`` [(bottom (3,), GroceryShape)]
+    that reach above the body's bottom; negative for an overlap (footprints as circles)."""
+    along = np.array([-np.sin(yaw), np.cos(yaw)])
+    gap = np.inf
+    for bottom, shape in others:
+        if bottom[2] + shape.size[2] <= grasp[2] + HAND_BOTTOM:
+            continue
+        d = bottom[:2] - grasp[:2]
+        reach = np.hypot(*shape.half_xy)
+        gap = min(gap, max(abs(d @ along) - HAND_HALF_ALONG, abs(d[0] * along[1] - d[1] * along[0]) - HAND_HALF_ACROSS)
+                  - reach)
+    return float(gap)
+
+
+@register_task("PutGroceriesInCupboard-v1")
+class PutGroceriesInCupboard(RLBenchEnv):
+    task_name = "put_groceries_in_cupboard"
+    variation_count = 9
+    base_rotation_bounds = (-1.0, 1.0)
+    task_bounds = ((SPAWN_CENTRE[0] - SPAWN_HALF[0], CUPBOARD.back_x), (-SPAWN_HALF[1], SPAWN_HALF[1]))
+
+    def load_task(self):
+        self.items = [build_grocery(self.scene, name) for name in GROCERY_NAMES]
+        self.cupboard = build_cupboard(self.scene)
+
+    @classmethod
+    def instructions(cls, variation):
+        item = GROCERY_NAMES[variation]
+        return [f"put the {item} in the cupboard", f"pick up the {item} and place it in the cupboard",
+                f"move the {item} to the bottom shelf", f"put away the {item} in the cupboard"]
+
+    def init_episode(self, variation, rng):
+        self.cupboard.set_pose(self.task_pose)
+        for xy, yaw, item in zip(*self._spawn(rng, variation), self.items):
+            item.set_pose(task_local(self.task_pose, (xy[0], xy[1], 0.0), yaw))
+            item.set_linear_velocity(np.zeros(3))
+            item.set_angular_velocity(np.zeros(3))
+        c = CUPBOARD
+        inside = ((c.front_x + c.back_x - c.board) / 2, 0.0)
+        sensor = sensor_box(self.task_pose, inside, (c.depth - c.board, 2 * (c.half_width - c.board)), c.shelf_z,
+                            SENSOR_HEIGHT)
+        return ConditionSet([NothingGrasped(self.agent, self.graspable()),
+                             DetectedIn(self.items[variation], sensor)])
+
+    def _spawn(self, rng, variation: int):
+        """(centres (9, 2), yaws (9,)) in the task frame, from a fresh boundary until all nine fit.
+        The target is placed first; a taller item may not stand where the hand's body will come
+        down over the target (fingers across its y)."""
+        order = [variation] + [k for k in range(len(GROCERY_NAMES)) if k != variation]
+        target = GROCERIES[GROCERY_NAMES[variation]]
+        for _ in range(SPAWN_TRIES):
+            boundary = SpawnBoundary(centre=SPAWN_CENTRE, half_size=SPAWN_HALF)
+            spots = {}
+            try:
+                for k in order:
+                    spots[k] = self._sample_clear(boundary, rng, GROCERIES[GROCERY_NAMES[k]],
+                                                  None if k == variation else (spots[variation], target))
+            except BoundaryError:
+                continue
+            return [spots[k][0] for k in range(len(order))], [spots[k][1] for k in range(len(order))]
+        raise BoundaryError("the nine groceries do not fit their boundary")
+
+    @staticmethod
+    def _sample_clear(boundary, rng, shape, target):
+        """A spot for ``shape`` on ``boundary``, clear of the hand over ``target`` ((xy, yaw), shape) if given."""
+        for _ in range(SPAWN_TRIES):
+            xy, yaw = boundary.sample(rng, shape.half_xy, min_distance=MIN_DISTANCE)
+            if target is None:
+                return xy, yaw
+            (txy, tyaw), tshape = target
+            grasp = np.array([*txy, tshape.grasp_height])
+            if hand_clearance(tyaw, grasp, [(np.array([*xy, 0.0]), shape)]) > HAND_MARGIN:
+                return xy, yaw
+            boundary.placed.pop()
+        raise BoundaryError("no spot clear of the hand")
+
+    def graspable(self):
+        return list(self.items)
+
+    def expert(self):
+        up = np.array([0.0, 0.0, 1.0])
+        item, shape = self.items[self.variation], GROCERIES[GROCERY_NAMES[self.variation]]
+        bottom = item.pose.sp.p
+        task_yaw = yaw_of(self.task_pose)
+        entry_z = self.task_pose.p[2] + CUPBOARD.shelf_z + ENTRY_GAP + shape.grasp_height
+        before = task_local(self.task_pose, (CUPBOARD.front_x - BEFORE_FRONT, 0.0, 0.0)).p
+        inside = task_local(self.task_pose, (CUPBOARD.front_x + BEHIND_FRONT, 0.0, 0.0)).p
+        grasp = bottom + shape.grasp_height * up
+        # Hand yaw = the item's: fingers across its y. Around a can, the yaw that keeps the hand's
+        # body farthest from the taller items nearby. At the shelf, the task's yaw (fingers along its y).
+        hand_yaw = yaw_of(item.pose.sp)
+        if shape.kind == "can":
+            others = [(o.pose.sp.p, GROCERIES[n]) for n, o in zip(GROCERY_NAMES, self.items) if o is not item]
+            candidates = hand_yaw + np.pi * np.arange(CAN_YAWS) / CAN_YAWS
+            hand_yaw = float(max(candidates, key=lambda yaw: hand_clearance(yaw, grasp, others)))
+        turn = half_turn(task_yaw - hand_yaw)
+        grasp_yaw = wrist_centred_yaw(hand_yaw, (bottom + inside) / 2, turn)
+        down, placed = (yaw_pose([0, 0, 0], grasp_yaw) * TOP_DOWN).q, (yaw_pose([0, 0, 0], grasp_yaw + turn) * TOP_DOWN).q
+        yield Waypoint(sapien.Pose(grasp + ABOVE * up, down), gripper=1.0, name="above_item")
+        yield Waypoint(sapien.Pose(grasp, down), gripper=0.0, ignore_collisions=True, name="grasp")
+        lift = np.array([*grasp[:2], entry_z + LIFT])
+        yield Waypoint(sapien.Pose(lift, down), ignore_collisions=True, name="lift")
+        yield Waypoint(sapien.Pose([*before[:2], entry_z], placed), name="before_cupboard")
+        yield Waypoint(sapien.Pose([*inside[:2], entry_z], placed), gripper=1.0, ignore_collisions=True, linear=True,
+                       name="into_cupboard")

@@ -1,0 +1,126 @@
+"""place_wine_at_rack_location, put_groceries_in_cupboard: instructions verbatim (spec §2.12-§2.13),
+success semantics with objects placed by hand, and the geometry the experts rely on.
+
+Determinism, idle success and expert success of every registered task: test_envs.py, test_experts.py."""
+
+import numpy as np
+import pytest
+import sapien
+
+from polarnet_ms.sim.blocks import task_local
+from polarnet_ms.sim.shelves import BOTTLE, CUPBOARD, GROCERIES, RACK
+from task_defs.place_wine_at_rack_location import PlaceWineAtRackLocation
+from task_defs.put_groceries_in_cupboard import GROCERY_NAMES, PutGroceriesInCupboard, hand_clearance
+
+CLASSES = {cls.task_name: cls for cls in (PlaceWineAtRackLocation, PutGroceriesInCupboard)}
+PANDA_OPENING = 0.08   # m between the finger pads, fully open
+# spec §2.12-§2.13: (options in variation order, description templates)
+SPEC = {
+    "place_wine_at_rack_location": (["middle", "left", "right"],
+                                    ["stack the wine bottle to the %s of the rack",
+                                     "slide the bottle onto the %s part of the rack", "put the wine on the %s",
+                                     "leave the wine on the %s section of the shelf",
+                                     "grasp the bottle and put it away on the %s"]),
+    "put_groceries_in_cupboard": (["crackers", "chocolate jello", "strawberry jello", "soup", "tuna", "spam",
+                                   "coffee", "mustard", "sugar"],
+                                  ["put the %s in the cupboard", "pick up the %s and place it in the cupboard",
+                                   "move the %s to the bottom shelf", "put away the %s in the cupboard"]),
+}
+LYING_ALONG_Y = sapien.Pose(q=[np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0])  # bottle axis z -> task -y
+
+
+@pytest.mark.parametrize("task", tuple(CLASSES))
+def test_variation_count_and_name(task):
+    assert (CLASSES[task].task_name, CLASSES[task].variation_count) == (task, len(SPEC[task][0]))
+
+
+@pytest.mark.parametrize("task,variation", [(t, v) for t, (options, _) in SPEC.items() for v in range(len(options))])
+def test_instructions_verbatim(task, variation):
+    option, templates = SPEC[task][0][variation], SPEC[task][1]
+    assert CLASSES[task].instructions(variation) == [t.replace("%s", option) for t in templates]
+
+
+def _still(actor):
+    actor.set_linear_velocity(np.zeros(3))
+    actor.set_angular_velocity(np.zeros(3))
+
+
+def _settle(base, seconds: float):
+    for _ in range(int(seconds * 100)):
+        base.scene.step()
+
+
+def _in_slot(base, slot_x: float) -> sapien.Pose:
+    """Bottle pose lying in the slot at ``slot_x`` (task frame), bottom towards the back board."""
+    bottom_y = RACK.back_y - 0.03
+    return task_local(base.task_pose, (slot_x, bottom_y, RACK.slot_z + 0.005)) * LYING_ALONG_Y
+
+
+@pytest.mark.parametrize("variation", range(3))
+def test_wine_success_only_when_resting_in_the_chosen_slot(make_env, variation):
+    env = make_env("place_wine_at_rack_location")
+    env.reset(seed=3, options={"variation": variation})
+    base = env.unwrapped
+    assert not base.success_condition()
+    for slot, x in enumerate(RACK.slot_x):
+        base.bottle.set_pose(_in_slot(base, x))
+        _still(base.bottle)
+        _settle(base, 1.0)
+        rest = base.task_pose.inv() * base.bottle.pose.sp
+        assert abs(rest.p[2] - RACK.slot_z) < 0.005 and abs(rest.p[0] - x) < 0.005  # lies on the plates' edges
+        assert base.success_condition() == (slot == variation), (slot, variation)
+    beside = task_local(base.task_pose, (RACK.slot_x[variation], RACK.front_y - 0.25, BOTTLE.body_radius))
+    base.bottle.set_pose(beside * LYING_ALONG_Y)
+    assert not base.success_condition()
+
+
+def test_wine_bottle_neck_fits_the_gripper_and_slots_are_apart():
+    assert 2 * BOTTLE.neck_radius < PANDA_OPENING - 0.03
+    gaps = np.diff(sorted(RACK.slot_x))
+    # A bottle in one slot never reaches a neighbour's sensor (radius 0.02).
+    assert np.all(gaps > BOTTLE.body_radius + 0.02 + 0.02)
+    assert RACK.plate_top < RACK.slot_z - BOTTLE.body_radius + 0.01
+
+
+def test_every_grocery_fits_between_the_open_fingers():
+    assert list(GROCERIES) == SPEC["put_groceries_in_cupboard"][0]
+    for name, shape in GROCERIES.items():
+        assert shape.size[1] <= 0.07 < PANDA_OPENING, name          # the axis the fingers close on
+        assert shape.grasp_height - 0.0095 > 0.005, name              # fingertips stay above the table
+        # with the hand at the entry height, the wrist (up to 0.30 m above the TCP) stays under the roof
+        entry = CUPBOARD.shelf_z + 0.015 + shape.grasp_height
+        assert entry + 0.30 < CUPBOARD.roof_z, name
+
+
+@pytest.mark.parametrize("variation", [0, 4, 7])
+def test_groceries_success_on_the_shelf_not_in_front(make_env, variation):
+    env = make_env("put_groceries_in_cupboard")
+    env.reset(seed=4, options={"variation": variation})
+    base = env.unwrapped
+    item, other = base.items[variation], base.items[(variation + 1) % 9]
+    assert not base.success_condition()
+    shelf = task_local(base.task_pose, (CUPBOARD.front_x + 0.12, 0.0, CUPBOARD.shelf_z + 0.002), 0.3)
+    other.set_pose(shelf)  # another item on the shelf does not count
+    _still(other)
+    assert not base.success_condition()
+    item.set_pose(task_local(base.task_pose, (CUPBOARD.front_x + 0.12, 0.12, CUPBOARD.shelf_z + 0.002)))
+    _still(item)
+    _settle(base, 0.5)
+    assert base.success_condition()
+    item.set_pose(task_local(base.task_pose, (CUPBOARD.front_x - 0.10, 0.0, CUPBOARD.shelf_z + 0.002)))
+    _still(item)
+    assert not base.success_condition()  # held in front of the shelf's edge
+
+
+def test_groceries_spawn_keeps_the_hand_clear_over_the_target(make_env):
+    env = make_env("put_groceries_in_cupboard")
+    base = env.unwrapped
+    for seed in range(6):
+        env.reset(seed=seed)
+        target = base.items[base.variation]
+        shape = GROCERIES[GROCERY_NAMES[base.variation]]
+        grasp = target.pose.sp.p + [0.0, 0.0, shape.grasp_height]
+        others = [(item.pose.sp.p, GROCERIES[name]) for name, item in zip(GROCERY_NAMES, base.items)
+                  if item is not target]
+        yaw = 2 * np.arctan2(target.pose.sp.q[3], target.pose.sp.q[0])   # items stand upright
+        assert hand_clearance(float(yaw), grasp, others) > 0.005, seed
