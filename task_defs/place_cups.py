@@ -30,7 +30,11 @@ A hung mug swings about its spoke until it hangs under it (its rotation damped, 
 handle's friction on the spoke); the spokes have friction 1.0 so it does not slide down the slant
 to the pole. Spoke 3's mug starts where a hung mug comes to rest (measured once,
 ``HANGING_IN_SPOKE``). The spoke layout (yaws, which two are high) is ours: the spec gives only
-the heights.
+the heights. The planner keeps 2.5 cm from obstacles (1 cm elsewhere): among hung mugs the arm,
+lagging its path, otherwise met the tree or a mug; the reset's reachability check keeps 0.15 rad
+from the joint limits. Remaining failures (7 of seeds 2000-2099): the straight descent onto a later
+mug finds no continuous IK from where the previous mug left the arm (5), a third mug caught on
+its neighbour (2).
 """
 
 import numpy as np
@@ -67,6 +71,8 @@ class PlaceCups(RLBenchEnv):
     variation_count = 3
     base_rotation_bounds = (-np.pi / 2, np.pi / 2)
     task_bounds = ((-0.27, 0.22), (-0.26, 0.38))
+    feasibility_joint_margin = 0.15  # rad: the carried mugs' poses are predicted at reset
+    planning_margin = 0.025          # m: with two mugs hung, the lagging arm met the tree or a mug at 1 cm
 
     def load_task(self):
         self.tree = build_mug_tree(self.scene)

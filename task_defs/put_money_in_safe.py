@@ -70,6 +70,7 @@ def _footprint(corners_xy, xy, yaw) -> tuple[tuple[float, float], tuple[float, f
 class PutMoneyInSafe(RLBenchEnv):
     task_name = "put_money_in_safe"
     variation_count = 3
+    feasibility_joint_margin = 0.15  # rad: the carried notes' poses are predicted at reset (demos 92.6 -> 95 %)
     base_rotation_bounds = (0.0, np.pi / 2)
     # The safe's footprint with the open door (the door spans local y 0.155..0.465 in front of it).
     task_bounds = _footprint([(x, y) for x in (SAFE.front_x - SAFE.door_thickness, SAFE.depth / 2)

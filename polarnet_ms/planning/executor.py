@@ -64,10 +64,12 @@ def gripper_action(open_amount: float) -> float:
 
 
 class ArmExecutor:
-    def __init__(self, env, rng: np.random.Generator, margin: float = 0.01, velocity_scale: float = 0.5,
+    def __init__(self, env, rng: np.random.Generator, margin: float | None = None, velocity_scale: float = 0.5,
                  lookahead_steps: int = 1):
+        """``margin``: clearance (m) collision checks keep; by default the task's ``planning_margin``."""
         self.env = env
         self.base = env.unwrapped
+        margin = getattr(self.base, "planning_margin", 0.01) if margin is None else margin
         self.robot = self.base.agent.robot
         self.kin = PandaKinematics(self.robot)
         self.srdf = Path(self.base.agent.urdf_path).with_suffix(".srdf")

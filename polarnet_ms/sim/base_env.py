@@ -86,6 +86,8 @@ class RLBenchEnv(BaseEnv):
     # whose waypoints are predicted at reset (see polarnet_ms.planning.feasibility).
     feasibility_joint_margin: float = 0.0
     feasibility_reach_margin: float = 0.0
+    # Clearance (m) the planner keeps from obstacles; more where the arm's tracking lag meets clutter.
+    planning_margin: float = 0.01
 
     # ----- hooks for tasks -------------------------------------------------------------------
     def load_task(self) -> None:
