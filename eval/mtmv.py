@@ -113,11 +113,11 @@ def _validate(args) -> tuple[list[str], list[str] | None, Path]:
         if unknown or not cameras:
             raise EvalError(f"--cameras {args.cameras!r}: choose from {', '.join(ALL_CAMERAS)}")
     if args.ckpt not in ("expert", "noop"):
-        from polarnet_ms.train import TrainError, load_checkpoint
+        from polarnet_ms.checkpoint import CheckpointError, load_checkpoint
 
         try:
             ckpt = load_checkpoint(args.ckpt)
-        except TrainError as exc:
+        except CheckpointError as exc:
             raise EvalError(str(exc)) from None
         missing = sorted(set(ckpt["tasks"]) - set(task_defs.TASKS))
         if len(set(ckpt["tasks"])) > 1 and missing:

@@ -17,31 +17,21 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from .checkpoint import CheckpointError, load_checkpoint
 from .data.episode import Keystep
 from .data.pointcloud import PointCloudConfig, process_keystep, sample_points
 from .model.polarnet import PolarNet, PolarNetConfig
 from .model.text_encoder import TextEncoder
-from .train import TrainError, load_checkpoint
-
-
-def _native_bf16(device: torch.device) -> bool:
-    if device.type == "cuda":
-        return torch.cuda.is_bf16_supported()
-    try:
-        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
-    except (AttributeError, RuntimeError):
-        return False
+from .precision import use_bf16
 
 
 class PolarNetPolicy:
     def __init__(self, model: PolarNet, pc: PointCloudConfig, text_encoder: dict, tasks: list[str],
                  device: str = "cpu", seed: int = 0, precision: str = "auto"):
-        if precision not in ("auto", "fp32", "bf16"):
-            raise ValueError(f"precision {precision!r}: use auto, fp32 or bf16")
         self.model = model.to(device).eval()
         self.pc, self.text_spec, self.tasks = pc, text_encoder, tasks
         self.device, self.seed = torch.device(device), seed
-        self.bf16 = precision == "bf16" or (precision == "auto" and _native_bf16(self.device))
+        self.bf16 = use_bf16(precision, self.device)
         self._encoder: TextEncoder | None = None
         self._text: dict[str, torch.Tensor] = {}
 
@@ -52,7 +42,7 @@ class PolarNetPolicy:
             model = PolarNet(PolarNetConfig(**ck["model_config"]))
             model.load_state_dict(ck["model"])
         except (TypeError, KeyError, RuntimeError) as e:
-            raise TrainError(f"checkpoint {path} does not match this model code: {str(e).splitlines()[0]}") from None
+            raise CheckpointError(f"checkpoint {path} does not match this model code: {str(e).splitlines()[0]}") from None
         pc = dict(ck["pointcloud"], cameras=tuple(ck["pointcloud"]["cameras"]))
         return cls(model, PointCloudConfig(**pc), ck["text_encoder"], ck["tasks"], device, seed, precision)
 
@@ -68,7 +58,7 @@ class PolarNetPolicy:
     def act(self, keystep: Keystep, instruction: str, step_id: int, task: str | None = None) -> np.ndarray:
         if task is None:
             if len(set(self.tasks)) != 1:
-                raise TrainError(f"checkpoint was trained on {sorted(set(self.tasks))}: pass task=")
+                raise ValueError(f"checkpoint was trained on {sorted(set(self.tasks))}: pass task=")
             task = self.tasks[0]
         cloud = process_keystep(keystep, task, self.pc)
         rng = np.random.default_rng([self.seed, step_id])

@@ -4,12 +4,24 @@
     torchrun --nproc_per_node 4 -m polarnet_ms.train ...            (DDP, SyncBN)
 
 A ``--datasets`` entry is a dataset directory (``DIR/<task>`` as demo_gen writes it; its point-cloud
-cache is built on first use) or a ready cache directory (one holding meta.json).
+cache is built on first use) or a ready cache directory (one holding meta.json). ``--val-datasets``
+(or ``--val-fraction`` of the training episodes, held out) are evaluated every ``--val-every`` steps:
+position error (cm), rotation error (degrees) and open-state accuracy of the next-keystep prediction,
+in TensorBoard (``OUT/tb``) and ``OUT/val.jsonl``. Checkpoints: ``OUT/last.pt`` and ``OUT/step_<N>.pt``
+every ``--save-every`` steps.
+
+Speed on CPU: bf16 autocast (``--precision auto``), the sampling/grouping indices computed by the
+loader's worker processes (``--precompute-geometry``, ``--num-workers``), and tcmalloc when installed
+(``polarnet_ms.allocator``).
 
 One batch = ``batch_episodes`` episodes; each contributes a random contiguous window of at most
 ``max_window`` keysteps (the last keystep, the "stop observation", has no target and is dropped);
 all keysteps are flattened into one batch. The episodes and every random choice of step s come from
-``numpy.random.default_rng([seed, rank, s])``, so a resumed run sees the same data as an unbroken one.
+``numpy.random.default_rng([seed, s])``: one global batch of ``batch_episodes x world size`` episodes
+per step, split between the ranks, so a resumed run sees the same data as an unbroken one.
+
+``--preset cpu2h`` is the CPU recipe of docs/RESULTS.md (a short schedule: 1,800 steps, 100 warm-up
+steps, checkpoints and validation every 100); flags given explicitly override it.
 """
 
 from __future__ import annotations
@@ -25,19 +37,24 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from . import jsonlog
+from .checkpoint import CHECKPOINT_SCHEMA, CheckpointError, atomic_save, load_checkpoint
 from .data.cache import CacheError, build_cache, cache_dir_for, load_episode, read_meta, text_cache
 from .data.dataset import DatasetError, DemoDataset
 from .data.pointcloud import PointCloudConfig, sample_points
-from .model.pointnext import Geometry, build_geometry
+from .model.geometry import build_geometry
 from .model.polarnet import PolarNet, PolarNetConfig
 from .model.text_encoder import TextEncoder, pad_tokens
+from .precision import PRECISIONS, use_bf16
 from .provenance import versions
-
-CHECKPOINT_SCHEMA = 1
 
 
 class TrainError(Exception):
     """Bad input to training or to the policy; ``main`` prints it as one ``error:`` line."""
+
+
+# Named recipes. cpu2h: PolarNet at the paper's size, on a 2-core CPU in about two hours.
+PRESETS = {"cpu2h": dict(num_steps=1800, warmup_steps=100, save_every=100, log_every=10)}
 
 
 @dataclass
@@ -68,14 +85,19 @@ class TrainConfig:
     weight_decay: float = 0.001
     grad_clip: float = 5.0
     seed: int = 2023
+    # validation
+    val_datasets: list[str] = field(default_factory=list)  # held-out dataset or cache directories
+    val_fraction: float = 0.0     # or hold out this fraction of the training episodes (the last ones)
+    val_every: int = 0            # steps between validations (0 = at every checkpoint)
     # running
     device: str = "auto"          # auto | cpu | cuda
-    amp: bool = True              # bf16 autocast, CUDA only
-    num_workers: int = 0
-    precompute_geometry: bool = False  # FPS / ball query / 3-NN in the loader instead of the forward
+    precision: str = "auto"       # auto | fp32 | bf16 (autocast; auto = bf16 where the hardware has it)
+    num_workers: int = 1          # loader worker processes (they also compute the geometry)
+    precompute_geometry: bool = True  # FPS / ball query / 3-NN in the loader instead of the forward
     save_every: int = 2000
     log_every: int = 50
     resume: bool = False
+    preset: str = ""              # "" | cpu2h: a named recipe (PRESETS); explicit flags override it
 
     def pointcloud(self) -> PointCloudConfig:
         return PointCloudConfig(tuple(self.cameras), self.use_rgb, self.use_normal, self.use_height,
@@ -84,28 +106,27 @@ class TrainConfig:
 
 # ---------------------------------------------------------------------------------------------- data
 
-def prepare_caches(cfg: TrainConfig) -> list[tuple[Path, dict]]:
-    """-> [(cache dir, meta)] per --datasets entry, building a dataset's cache when needed."""
+def prepare_caches(dirs: list[str], cfg: TrainConfig, build: bool = True) -> list[tuple[Path, dict]]:
+    """-> [(cache dir, meta)] per dataset or cache directory, building a dataset's cache when needed
+    (``build=False``: another process builds it; only read)."""
     pc = cfg.pointcloud()
     out = []
-    for d in cfg.datasets:
+    for d in dirs:
         d = Path(d)
         if (d / "meta.json").exists():
             cache = d
         elif not d.is_dir():
             raise TrainError(f"dataset {d} not found")
         else:
-            ds = DemoDataset(d)
             cache = cache_dir_for(d, pc, cfg.cache_root or None)
-            if not (cache / "meta.json").exists():
+            if build and not (cache / "meta.json").exists():
+                ds = DemoDataset(d)
                 build_cache(ds, ds.task, cache, pc)
         meta = read_meta(cache)
         built = dict(meta["pointcloud"], cameras=tuple(meta["pointcloud"]["cameras"]))
         if PointCloudConfig(**built).key() != pc.key():
             raise TrainError(f"cache {cache} was built with another point-cloud config")
         out.append((cache, meta))
-    if not out:
-        raise TrainError("no --datasets given")
     return out
 
 
@@ -156,19 +177,62 @@ class Collate:
 
 
 class StepSampler(torch.utils.data.Sampler):
-    """Yields, for steps start..num_steps-1, the batch [(episode index, sample seed)] of that step."""
+    """Yields, for steps start..num_steps-1, this rank's part of the step's batch: [(episode index, seed)].
 
-    def __init__(self, n: int, batch: int, seed: int, rank: int, start: int, num_steps: int):
-        self.n, self.batch, self.seed, self.rank, self.start, self.num_steps = n, batch, seed, rank, start, num_steps
+    Step s draws ``batch x world`` episodes from ``default_rng([seed, s])`` (a permutation, repeated when
+    there are fewer episodes) and rank r takes the r-th slice, so the ranks see disjoint episodes."""
+
+    def __init__(self, n: int, batch: int, seed: int, rank: int, world: int, start: int, num_steps: int):
+        self.n, self.batch, self.seed, self.rank, self.world = n, batch, seed, rank, world
+        self.start, self.num_steps = start, num_steps
 
     def __len__(self):
         return self.num_steps - self.start
 
     def __iter__(self):
+        total = self.batch * self.world
         for step in range(self.start, self.num_steps):
-            rng = np.random.default_rng([self.seed, self.rank, step])
-            eps = rng.choice(self.n, size=min(self.batch, self.n), replace=False)
-            yield [(int(e), int(s)) for e, s in zip(eps, rng.integers(0, 2**62, size=len(eps)))]
+            rng = np.random.default_rng([self.seed, step])
+            eps = np.concatenate([rng.permutation(self.n) for _ in range(-(-total // self.n))])[:total]
+            seeds = rng.integers(0, 2**62, size=total)
+            part = slice(self.rank * self.batch, (self.rank + 1) * self.batch)
+            yield [(int(e), int(s)) for e, s in zip(eps[part], seeds[part])]
+
+
+def validation_batches(episodes: list[tuple[Path, int]], text: dict, cfg: TrainConfig, model_cfg: PolarNetConfig,
+                       max_keysteps: int = 32) -> list[dict]:
+    """Every keystep of every held-out episode (fixed point samples), as batches of <= max_keysteps."""
+    data = WindowDataset(episodes, text, cfg.npoints, max_window=10_000)
+    samples = [s for i in range(len(episodes)) for s in data[(i, cfg.seed + i)]]
+    collate = Collate(model_cfg if cfg.precompute_geometry else None)
+    return [collate([samples[i:i + max_keysteps]]) for i in range(0, len(samples), max_keysteps)]
+
+
+def prediction_errors(out: dict, target: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Per keystep: position error (cm), rotation error (degrees, geodesic, sign-symmetric), open correct."""
+    pos = (out["pos"].float() - target[:, :3]).norm(dim=-1) * 100
+    dot = (F.normalize(out["quat"].float(), dim=-1) * target[:, 3:7]).sum(-1).abs().clamp(max=1.0)
+    rot = torch.rad2deg(2 * torch.acos(dot))
+    opened = ((out["open_logit"].float() > 0).float() == target[:, 7]).float()
+    return {"pos_cm": pos, "rot_deg": rot, "open_acc": opened}
+
+
+@torch.no_grad()
+def validate(model, batches: list[dict], device, bf16: bool) -> dict[str, float]:
+    """Mean and median errors over the validation keysteps, model in eval mode (running BN statistics)."""
+    was_training = model.training
+    model.eval()
+    parts: dict[str, list[torch.Tensor]] = {}
+    for batch in batches:
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
+            out = forward(model, batch, device)
+        for k, v in prediction_errors(out, batch["target"].to(device)).items():
+            parts.setdefault(k, []).append(v.cpu())
+    model.train(was_training)
+    errs = {k: torch.cat(v) for k, v in parts.items()}
+    return {"pos_cm_mean": float(errs["pos_cm"].mean()), "pos_cm_median": float(errs["pos_cm"].median()),
+            "rot_deg_mean": float(errs["rot_deg"].mean()), "rot_deg_median": float(errs["rot_deg"].median()),
+            "open_acc": float(errs["open_acc"].mean()), "keysteps": int(len(errs["pos_cm"]))}
 
 
 # ---------------------------------------------------------------------------------------------- model
@@ -206,45 +270,74 @@ def lr_factor(step: int, cfg: TrainConfig) -> float:
 
 def save_checkpoint(path: Path, model, optimizer, step: int, cfg: TrainConfig, tasks: list[str], text_path: str):
     raw = model.module if hasattr(model, "module") else model
-    state = {"schema": CHECKPOINT_SCHEMA, "step": step, "model_config": asdict(raw.cfg),
-             "train_config": asdict(cfg), "pointcloud": asdict(cfg.pointcloud()), "tasks": tasks,
-             "text_encoder": {"name": cfg.text_encoder, "path": text_path},
-             "versions": versions(), "model": raw.state_dict(), "optimizer": optimizer.state_dict(),
-             "torch_rng": torch.get_rng_state()}
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
-
-
-def load_checkpoint(path: str | Path) -> dict:
-    """Read and check a checkpoint; TrainError on a missing, corrupt or incompatible file."""
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=False)
-    except FileNotFoundError:
-        raise TrainError(f"checkpoint {path} not found") from None
-    except Exception as e:  # torch raises several types for a truncated or foreign file
-        raise TrainError(f"cannot read checkpoint {path}: {type(e).__name__}") from None
-    if not isinstance(ck, dict) or ck.get("schema") != CHECKPOINT_SCHEMA:
-        found = ck.get("schema") if isinstance(ck, dict) else None
-        raise TrainError(f"checkpoint {path} has schema {found}, this code reads {CHECKPOINT_SCHEMA}")
-    return ck
+    atomic_save({"schema": CHECKPOINT_SCHEMA, "step": step, "model_config": asdict(raw.cfg),
+                 "train_config": asdict(cfg), "pointcloud": asdict(cfg.pointcloud()), "tasks": tasks,
+                 "text_encoder": {"name": cfg.text_encoder, "path": text_path},
+                 "versions": versions(), "model": raw.state_dict(), "optimizer": optimizer.state_dict(),
+                 "torch_rng": torch.get_rng_state()}, path)
 
 
 # ---------------------------------------------------------------------------------------------- loop
 
-def train(cfg: TrainConfig) -> Path:
-    from torch.utils.tensorboard import SummaryWriter
-    from tqdm import tqdm
-
+def _distributed(device: torch.device) -> tuple[int, int, torch.device]:
+    """-> (world size, rank, device); joins the process group under torchrun."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
-    device = torch.device("cuda" if cfg.device == "auto" and torch.cuda.is_available() else
-                          ("cpu" if cfg.device == "auto" else cfg.device))
     if world > 1:
         torch.distributed.init_process_group("nccl" if device.type == "cuda" else "gloo")
         if device.type == "cuda":
             device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
             torch.cuda.set_device(device)
+        else:  # processes share the cores: one BLAS pool each of cores / local ranks
+            local = int(os.environ.get("LOCAL_WORLD_SIZE", str(world)))
+            torch.set_num_threads(max(1, (os.cpu_count() or 1) // local))
+    return world, rank, device
+
+
+def _barrier(world: int) -> None:
+    if world > 1:
+        torch.distributed.barrier()
+
+
+def ranks_in_sync(model) -> bool:
+    """True when every rank holds the same parameters (DDP keeps them identical; a check, not a fix)."""
+    flat = torch.cat([p.detach().float().reshape(-1) for p in model.parameters()])
+    lo, hi = flat.clone(), flat.clone()
+    torch.distributed.all_reduce(lo, op=torch.distributed.ReduceOp.MIN)
+    torch.distributed.all_reduce(hi, op=torch.distributed.ReduceOp.MAX)
+    return bool(torch.equal(lo, hi))
+
+
+def _episodes(caches: list[tuple[Path, dict]]) -> list[tuple[Path, int]]:
+    return [(cache, i) for cache, meta in caches for i in range(meta["num_episodes"])]
+
+
+def _load_data(cfg: TrainConfig, build: bool):
+    """-> (training caches, validation caches, {instruction: (L, D) token features}); ``build=False``
+    only reads what another process built."""
+    caches = prepare_caches(cfg.datasets, cfg, build)
+    val_caches = prepare_caches(cfg.val_datasets, cfg, build)
+    encoder = TextEncoder(cfg.text_encoder, cfg.text_encoder_path or None) if build else None
+    text = {}
+    for cache, meta in caches + val_caches:
+        if build:
+            strings = sorted({s for i in range(meta["num_episodes"])
+                              for s in load_episode(cache, i)["info"]["instructions"]})
+            text.update(text_cache(cache, encoder, strings))
+        else:
+            text.update(torch.load(Path(cache) / f"text-{cfg.text_encoder}.pt"))
+    return caches, val_caches, text
+
+
+def train(cfg: TrainConfig) -> dict:
+    """Train; returns {"checkpoint": path of last.pt, ...}."""
+    from torch.utils.tensorboard import SummaryWriter
+    from tqdm import tqdm
+
+    device = torch.device("cuda" if cfg.device == "auto" and torch.cuda.is_available() else
+                          ("cpu" if cfg.device == "auto" else cfg.device))
+    world, rank, device = _distributed(device)
+    bf16 = use_bf16(cfg.precision, device)
     torch.manual_seed(cfg.seed + rank)
 
     out = Path(cfg.out)
@@ -254,15 +347,20 @@ def train(cfg: TrainConfig) -> Path:
     if cfg.resume and resumed["model_config"]["width"] != cfg.width:
         raise TrainError(f"checkpoint {ckpt_path} has width {resumed['model_config']['width']}, config {cfg.width}")
 
-    caches = prepare_caches(cfg)
-    encoder = TextEncoder(cfg.text_encoder, cfg.text_encoder_path or None)
-    text, episodes = {}, []
-    for cache, meta in caches:
-        for i in range(meta["num_episodes"]):
-            episodes.append((cache, i))
-        strings = sorted({s for i in range(meta["num_episodes"]) for s in load_episode(cache, i)["info"]["instructions"]})
-        text.update(text_cache(cache, encoder, strings))
-    del encoder
+    # rank 0 builds the point-cloud and text caches; the other ranks wait, then read them
+    if not cfg.datasets:
+        raise TrainError("no --datasets given")
+    if rank == 0:
+        caches, val_caches, text = _load_data(cfg, build=True)
+    _barrier(world)
+    if rank != 0:
+        caches, val_caches, text = _load_data(cfg, build=False)
+    episodes, val_episodes = _episodes(caches), _episodes(val_caches)
+    if cfg.val_fraction > 0:
+        held = max(1, int(round(len(episodes) * cfg.val_fraction)))
+        if held >= len(episodes):
+            raise TrainError(f"--val-fraction {cfg.val_fraction} leaves no training episodes")
+        episodes, val_episodes = episodes[:-held], val_episodes + episodes[-held:]
 
     model_cfg = PolarNetConfig(in_channels=cfg.pointcloud().in_channels, width=cfg.width,
                                num_layers=cfg.num_layers, text_dim=next(iter(text.values())).shape[1])
@@ -282,19 +380,20 @@ def train(cfg: TrainConfig) -> Path:
         model = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=True)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(s, cfg), last_epoch=start - 1)
 
+    collate = Collate(model_cfg if cfg.precompute_geometry else None)
     loader = torch.utils.data.DataLoader(
         WindowDataset(episodes, text, cfg.npoints, cfg.max_window),
-        batch_sampler=StepSampler(len(episodes), cfg.batch_episodes, cfg.seed, rank, start, cfg.num_steps),
-        collate_fn=Collate(model_cfg if cfg.precompute_geometry else None), num_workers=cfg.num_workers,
-        generator=torch.Generator().manual_seed(cfg.seed))  # keeps the global RNG (dropout) resumable
+        batch_sampler=StepSampler(len(episodes), cfg.batch_episodes, cfg.seed, rank, world, start, cfg.num_steps),
+        collate_fn=collate, num_workers=cfg.num_workers, pin_memory=device.type == "cuda",
+        persistent_workers=False, generator=torch.Generator().manual_seed(cfg.seed))  # keeps the global RNG resumable
+    val_batches = validation_batches(val_episodes, text, cfg, model_cfg) if val_episodes and rank == 0 else []
+    val_every = cfg.val_every or cfg.save_every
     writer = SummaryWriter(str(out / "tb")) if rank == 0 else None
     tasks = [meta["task"] for _, meta in caches]
-    text_path = cfg.text_encoder_path
-    amp = cfg.amp and device.type == "cuda"
     model.train()
     step = start
     for batch in tqdm(loader, total=cfg.num_steps - start, initial=0, desc="train", disable=rank != 0):
-        with torch.autocast("cuda", dtype=torch.bfloat16, enabled=amp):
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
             out_ = forward(model, batch, device)
         loss, parts = polarnet_loss({k: v.float() for k, v in out_.items()}, batch["target"].to(device))
         optimizer.zero_grad(set_to_none=True)
@@ -310,36 +409,87 @@ def train(cfg: TrainConfig) -> Path:
             writer.add_scalar("lr", scheduler.get_last_lr()[0], step)
             writer.add_scalar("grad_norm", float(grad_norm), step)
             writer.add_scalar("batch_keysteps", len(batch["target"]), step)
+        if val_batches and (step % val_every == 0 or step == cfg.num_steps):
+            metrics = validate(model, val_batches, device, bf16)
+            for k, v in metrics.items():
+                writer.add_scalar(f"val/{k}", v, step)
+            with open(out / "val.jsonl", "a") as f:
+                jsonlog.append_row(f, {"step": step, **metrics})
         if rank == 0 and (step % cfg.save_every == 0 or step == cfg.num_steps):
-            save_checkpoint(ckpt_path, model, optimizer, step, cfg, tasks, text_path)
+            save_checkpoint(ckpt_path, model, optimizer, step, cfg, tasks, cfg.text_encoder_path)
+            if step % cfg.save_every == 0:
+                save_checkpoint(out / f"step_{step}.pt", model, optimizer, step, cfg, tasks, cfg.text_encoder_path)
     if writer is not None:
         writer.close()
+    result = {"checkpoint": str(ckpt_path), "step": step, "precision": "bf16" if bf16 else "fp32", "world_size": world}
     if world > 1:
+        result["ranks_in_sync"] = ranks_in_sync(model)
+        _barrier(world)
         torch.distributed.destroy_process_group()
-    return ckpt_path
+    return result
 
 
 def parse_args(argv: list[str] | None) -> TrainConfig:
-    p = argparse.ArgumentParser(prog="python -m polarnet_ms.train", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m polarnet_ms.train", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     for f in fields(TrainConfig):
         default = f.default_factory() if callable(f.default_factory) else f.default
         flag = "--" + f.name.replace("_", "-")
+        kw = dict(help=FLAG_HELP.get(f.name, " "))
         if isinstance(default, bool):
-            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=default)
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, **kw)
         elif isinstance(default, list):
-            p.add_argument(flag, nargs="+", default=default)
+            p.add_argument(flag, nargs="+", default=default, **kw)
+        elif f.name == "precision":
+            p.add_argument(flag, choices=PRECISIONS, default=default, **kw)
+        elif f.name == "preset":
+            p.add_argument(flag, choices=["", *PRESETS], default=default, **kw)
         else:
-            p.add_argument(flag, type=type(default), default=default)
-    return TrainConfig(**vars(p.parse_args(argv)))
+            p.add_argument(flag, type=type(default), default=default, **kw)
+    args = vars(p.parse_args(argv))
+    if args["preset"]:  # the preset's values, except where the flag was given
+        given = {a.split("=")[0] for a in (argv if argv is not None else sys.argv[1:]) if a.startswith("--")}
+        for k, v in PRESETS[args["preset"]].items():
+            if "--" + k.replace("_", "-") not in given:
+                args[k] = v
+    return TrainConfig(**args)
+
+
+FLAG_HELP = {
+    "datasets": "dataset directories (DIR/<task> from demo_gen) or point-cloud cache directories, one per task",
+    "out": "run directory: last.pt, step_<N>.pt, tb/ (TensorBoard), val.jsonl",
+    "cache_root": "where point-cloud caches are built ('' = inside each dataset directory)",
+    "cameras": "cameras merged into the point cloud",
+    "use_rgb": "colour features", "use_normal": "normal features", "use_height": "height-above-table feature",
+    "origin": "point-cloud origin: gripper | center", "remove_table": "drop table points (except table tasks)",
+    "remove_background": "crop to the workspace box", "npoints": "points sampled per keystep",
+    "width": "PointNeXt width (64 = the paper's PointNeXt-S c64)", "num_layers": "fusion transformer layers",
+    "text_encoder": "minilm (offline default) | clip", "text_encoder_path": "local directory or cached hub name",
+    "num_steps": "training steps (the schedule decays to zero at this step)",
+    "batch_episodes": "episodes per step and rank; each gives a window of <= max-window keysteps",
+    "max_window": "keysteps per episode window", "lr": "peak learning rate (AdamW)",
+    "warmup_steps": "linear warm-up steps", "weight_decay": "AdamW weight decay (not on biases)",
+    "grad_clip": "gradient-norm clip", "seed": "seed of the data order and of the initialisation",
+    "val_datasets": "held-out dataset or cache directories, validated every --val-every steps",
+    "val_fraction": "hold out this fraction of the training episodes for validation instead",
+    "val_every": "steps between validations (0 = at every checkpoint)",
+    "device": "auto | cpu | cuda", "precision": "auto = bf16 autocast on CUDA and on CPUs with native bf16",
+    "num_workers": "data-loader worker processes", "precompute_geometry": "sampling/grouping indices in the loader",
+    "save_every": "steps between checkpoints (last.pt and step_<N>.pt)", "log_every": "steps between TensorBoard logs",
+    "resume": "continue from OUT/last.pt", "preset": "named recipe; cpu2h = " + str(PRESETS["cpu2h"]),
+}
 
 
 def main(argv: list[str] | None = None) -> int:
     from polarnet_ms.cli import run_command
 
     cfg = parse_args(argv)
-    return run_command(lambda: print(json.dumps({"checkpoint": str(train(cfg))})), (TrainError, CacheError, DatasetError),
+    return run_command(lambda: print(json.dumps(train(cfg))), (TrainError, CacheError, DatasetError, CheckpointError),
                        "the last checkpoint is kept; add --resume to go on from it")
 
 
 if __name__ == "__main__":
+    from polarnet_ms.allocator import reexec_with_tcmalloc
+
+    reexec_with_tcmalloc("polarnet_ms.train")
     sys.exit(main())

@@ -15,7 +15,12 @@ mesa_version() {  # prints the installed mesa-vulkan-drivers version, or nothing
 }
 
 system_packages() {
-  local pkgs="mesa-vulkan-drivers libvulkan1 libusb-1.0-0 libegl1 libgl1"
+  local codename; codename=$(. /etc/os-release && echo "${VERSION_CODENAME:-}")
+  # tcmalloc keeps PyTorch's large CPU buffers between training steps (polarnet_ms/allocator.py);
+  # Debian 13 renamed the package in its 64-bit time_t transition.
+  local tcmalloc=libtcmalloc-minimal4t64
+  [ "$codename" = "bookworm" ] && tcmalloc=libtcmalloc-minimal4
+  local pkgs="mesa-vulkan-drivers libvulkan1 libusb-1.0-0 libegl1 libgl1 $tcmalloc"
   local missing=""
   for p in $pkgs; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "ok installed" || missing="$missing $p"
@@ -24,7 +29,6 @@ system_packages() {
   if [ -z "$missing" ] && [ -n "$mv" ] && dpkg --compare-versions "$mv" ge 23.1; then
     return 0
   fi
-  local codename; codename=$(. /etc/os-release && echo "${VERSION_CODENAME:-}")
   echo "[setup] installing system packages:${missing:- mesa-vulkan-drivers (upgrade from $mv)} on Debian ${codename}"
   if [ "$codename" = "bookworm" ]; then
     # Debian 12 ships Mesa 22.3, whose lavapipe lacks descriptor indexing: use bookworm-backports.
@@ -35,7 +39,7 @@ system_packages() {
     need_root apt-get update -qq
     need_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq -t bookworm-backports \
       mesa-vulkan-drivers libvulkan1 >/dev/null
-    need_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0 libegl1 libgl1 >/dev/null
+    need_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0 libegl1 libgl1 $tcmalloc >/dev/null
   else
     need_root apt-get update -qq
     need_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $pkgs >/dev/null

@@ -7,8 +7,10 @@ from scipy.spatial.transform import Rotation
 
 from polarnet_ms.model import build_polarnet
 from polarnet_ms.model.fusion import quat_to_euler_xyz
-from polarnet_ms.model.pointnext import (LinearBN, SetAbstraction, ball_query, build_geometry,
-                                         farthest_point_sample, pairwise_sq_dist, three_nn_weights)
+from polarnet_ms.model.geometry import (Geometry, _torch_geometry, ball_query, ball_query_numpy, build_geometry,
+                                        farthest_point_sample, fps_numpy, pairwise_sq_dist, three_nn_numpy,
+                                        three_nn_weights)
+from polarnet_ms.model.pointnext import LinearBN, SetAbstraction
 
 
 def brute_fps(p: np.ndarray, m: int) -> list[int]:
@@ -21,9 +23,11 @@ def brute_fps(p: np.ndarray, m: int) -> list[int]:
 
 def test_fps_matches_brute_force():
     pos = torch.rand(2, 200, 3, generator=torch.Generator().manual_seed(0))
-    idx = farthest_point_sample(pairwise_sq_dist(pos, pos), 50)
+    idx = farthest_point_sample(pos, 50)                               # batched torch (CUDA path)
     for b in range(2):
-        assert idx[b].tolist() == brute_fps(pos[b].double().numpy(), 50)
+        expect = brute_fps(pos[b].double().numpy(), 50)
+        assert idx[b].tolist() == expect
+        assert fps_numpy(pos[b].numpy(), 50).tolist() == expect        # fpsample (CPU path)
     assert len(set(idx[0].tolist())) == 50
 
 
@@ -34,6 +38,7 @@ def test_ball_query_matches_brute_force():
     idx = ball_query(pairwise_sq_dist(centers, pos), r, k)
     assert idx.shape == (2, 40, k)
     for b in range(2):
+        np.testing.assert_array_equal(ball_query_numpy(pos[b].numpy(), centers[b].numpy(), r, k), idx[b].numpy())
         for i in range(40):
             hits = [j for j in range(300) if ((pos[b, j] - centers[b, i]) ** 2).sum() < r * r][:k]
             expect = hits + [hits[0]] * (k - len(hits))
@@ -50,11 +55,14 @@ def test_three_nn_matches_brute_force():
     assert torch.equal(idx[0], ref)
     inv = 1 / (d.gather(1, ref) + 1e-8)
     torch.testing.assert_close(w[0].double(), inv / inv.sum(-1, keepdim=True), rtol=1e-5, atol=1e-6)
+    idx_np, w_np = three_nn_numpy(fine[0].numpy(), coarse[0].numpy())
+    np.testing.assert_array_equal(idx_np, ref.numpy())
+    np.testing.assert_allclose(w_np, w[0].numpy(), rtol=1e-5, atol=1e-6)
 
 
 def test_geometry_levels():
     pos = torch.rand(3, 256, 3) * 2 - 1
-    geo = build_geometry(pos, chunk=2)                                 # chunking must not change shapes
+    geo = build_geometry(pos)
     assert [p.shape[1] for p in geo.pos] == [256, 128, 64, 32, 16]
     for k in range(4):
         assert geo.group[k].shape == (3, geo.pos[k + 1].shape[1], 32)
@@ -62,6 +70,10 @@ def test_geometry_levels():
         torch.testing.assert_close(geo.interp_w[k].sum(-1), torch.ones(3, geo.pos[k].shape[1]))
         assert int(geo.group[k].max()) < geo.pos[k].shape[1]
     torch.testing.assert_close(geo.pos[1][1], pos[1][geo.sample[0][1]])
+    batched = _torch_geometry(pos, 0.05, 2.5, 32, 4, chunk=2)         # the CUDA path, chunked: same indices
+    for f in Geometry.FIELDS:
+        for a, b in zip(getattr(geo, f), getattr(batched, f)):
+            torch.testing.assert_close(a, b)
 
 
 def inputs(b=2, n=256, c=10, text_dim=384, seed=0):

@@ -6,6 +6,7 @@ import torch
 
 from polarnet_ms.data.dataset import DemoDataset
 from polarnet_ms import train
+from polarnet_ms.checkpoint import CheckpointError
 from polarnet_ms.data.cache import build_cache
 from polarnet_ms.data.pointcloud import PointCloudConfig
 from polarnet_ms.policy import PolarNetPolicy
@@ -101,10 +102,10 @@ def test_bad_inputs_give_one_line_errors(data, tmp_path, capsys):
     assert capsys.readouterr().err.startswith("error: checkpoint")
     bad = tmp_path / "corrupt.pt"
     bad.write_bytes(b"not a checkpoint")
-    with pytest.raises(train.TrainError, match="cannot read checkpoint"):
+    with pytest.raises(CheckpointError, match="cannot read checkpoint"):
         PolarNetPolicy.from_checkpoint(str(bad))
     torch.save({"schema": 999}, tmp_path / "future.pt")
-    with pytest.raises(train.TrainError, match="schema 999"):
+    with pytest.raises(CheckpointError, match="schema 999"):
         PolarNetPolicy.from_checkpoint(str(tmp_path / "future.pt"))
     assert train.main(["--datasets", str(cache), "--out", str(tmp_path / "z"), "--no-use-rgb"]) == 2
     assert "another point-cloud config" in capsys.readouterr().err

@@ -35,7 +35,7 @@ class CacheError(Exception):
 
 
 def _atomic(path: Path, write) -> None:
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # unique per process (DDP ranks, loader workers)
     with open(tmp, "wb") as f:
         write(f)
     os.replace(tmp, path)

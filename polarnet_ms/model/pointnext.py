@@ -1,8 +1,7 @@
 """PointNeXt-S encoder/decoder as PolarNet uses it (reference §2.1, §2.4), in plain vectorised torch.
 
-Geometry (farthest point sampling, ball query, 3-NN interpolation weights) depends only on point
-positions, so it is computed by ``build_geometry`` -- either inside the model's forward, or ahead of
-time in the data loader's workers (``polarnet_ms.train``) and handed in. Both paths run the same code.
+The sampling and grouping indices come from ``geometry.build_geometry`` (inside the model's forward,
+or ahead of time in the data loader's workers) as a ``Geometry``.
 
 All positions here are in the normalised frame (gripper-centred, unit ball); B = batch of point clouds,
 N_k = points at level k (N_0 = input points, N_k = N_0 / 2**k), C = feature channels, K = nsample.
@@ -11,12 +10,12 @@ Features are channels-last, (B, N, C); a 1x1 convolution is an nn.Linear on the 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+
+from .fused import bn_affine, linear_bn_max
+from .geometry import Geometry
 
 
 def gather_points(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
@@ -24,100 +23,6 @@ def gather_points(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     b, n, d = x.shape
     offset = (torch.arange(b, device=idx.device) * n).view(b, *([1] * (idx.dim() - 1)))
     return x.reshape(b * n, d).index_select(0, (idx + offset).reshape(-1)).reshape(*idx.shape, d)
-
-
-def bn_affine(norm: nn.BatchNorm1d) -> tuple[torch.Tensor, torch.Tensor]:
-    """Eval-mode BatchNorm as y = x * scale + shift, (C,) each, so it folds into the preceding linear."""
-    scale = norm.weight / torch.sqrt(norm.running_var + norm.eps)
-    return scale, norm.bias - norm.running_mean * scale
-
-
-def pairwise_sq_dist(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """a (B, M, 3), b (B, N, 3) -> (B, M, N) squared Euclidean distances, exact (no |a|^2 - 2ab + |b|^2)."""
-    d = torch.zeros(a.shape[0], a.shape[1], b.shape[1], dtype=a.dtype, device=a.device)
-    for c in range(3):
-        d.add_((a[..., c].unsqueeze(2) - b[..., c].unsqueeze(1)).square_())
-    return d
-
-
-def farthest_point_sample(d2: torch.Tensor, m: int) -> torch.Tensor:
-    """d2 (B, N, N) squared distances of a cloud to itself -> (B, m) long indices. Starts at index 0
-    (points are pre-shuffled), then picks the point farthest from the chosen set; ties go to the lowest
-    index (argmax), as the CUDA kernel. The sequential loop runs in numpy over rows of d2: ~3 us a
-    pick on CPU, against ~25 us for the same loop in torch, whose per-op overhead dominates."""
-    d = d2.detach().cpu().numpy()
-    bsz, n, _ = d.shape
-    idx = np.zeros((bsz, m), dtype=np.int64)
-    for b in range(bsz):
-        nearest = np.full(n, np.inf, dtype=d.dtype)                     # (N,) sq. dist to chosen set
-        far = 0
-        for i in range(m):
-            idx[b, i] = far
-            np.minimum(nearest, d[b, far], out=nearest)
-            far = nearest.argmax()
-    return torch.from_numpy(idx).to(d2.device)
-
-
-def ball_query(d2: torch.Tensor, radius: float, k: int) -> torch.Tensor:
-    """d2 (B, M, N) squared distances centres -> points  ->  (B, M, k) long: the first k points (in index
-    order) with d2 < radius**2; rows with fewer are padded with their first hit (PointNet++ kernel).
-    Every centre is one of the points, so each row has at least one hit."""
-    n = d2.shape[-1]
-    order = torch.arange(n, dtype=d2.dtype, device=d2.device)
-    key = (d2 >= radius * radius).to(d2.dtype).mul_(n).add_(order)     # misses sort after all hits
-    idx = key.topk(min(k, n), dim=-1, largest=False, sorted=True).values.long()  # (B, M, k) ascending
-    return torch.where(idx >= n, idx[..., :1], idx)
-
-
-def three_nn_weights(d2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """d2 (B, N, M) squared distances fine -> coarse  ->  idx (B, N, 3) long, w (B, N, 3): the 3 nearest
-    coarse points and inverse-distance weights 1/(d + 1e-8) normalised to sum 1 (d Euclidean)."""
-    d2_3, idx = d2.topk(3, dim=-1, largest=False)
-    w = 1.0 / (d2_3.sqrt() + 1e-8)
-    return idx, w / w.sum(-1, keepdim=True)
-
-
-@dataclass
-class Geometry:
-    """Index tensors for one batch; lists run over the 4 stages k = 1..4 (coarsening)."""
-    pos: list[torch.Tensor]         # level 0..4 positions, (B, N_k, 3)
-    sample: list[torch.Tensor]      # stage k: (B, N_k) FPS indices into level k-1
-    group: list[torch.Tensor]       # stage k: (B, N_k, K) indices into level k-1
-    interp_idx: list[torch.Tensor]  # stage k: (B, N_{k-1}, 3) indices into level k
-    interp_w: list[torch.Tensor]    # stage k: (B, N_{k-1}, 3) interpolation weights
-
-    FIELDS = ("pos", "sample", "group", "interp_idx", "interp_w")
-
-    def to(self, device) -> "Geometry":
-        return Geometry(*[[t.to(device) for t in getattr(self, f)] for f in Geometry.FIELDS])
-
-    @staticmethod
-    def cat(parts: list["Geometry"]) -> "Geometry":
-        return Geometry(*[[torch.cat(ts) for ts in zip(*[getattr(g, f) for g in parts])]
-                          for f in Geometry.FIELDS])
-
-
-@torch.no_grad()
-def build_geometry(pos: torch.Tensor, radius: float = 0.05, radius_scaling: float = 2.5,
-                   nsample: int = 32, stages: int = 4, chunk: int = 16) -> Geometry:
-    """pos (B, N, 3) normalised positions -> Geometry. Radii r_k = radius * radius_scaling**(k-1).
-    Runs ``chunk`` clouds at a time so the (N, N) distance matrices stay small."""
-    if pos.shape[0] > chunk:
-        return Geometry.cat([build_geometry(p, radius, radius_scaling, nsample, stages, chunk)
-                             for p in pos.split(chunk)])
-    levels, sample, group, interp_idx, interp_w = [pos], [], [], [], []
-    for k in range(stages):
-        p = levels[-1]                                                      # (B, N, 3)
-        d2 = pairwise_sq_dist(p, p)                                         # (B, N, N), reused below
-        s = farthest_point_sample(d2, p.shape[1] // 2)                      # (B, M)
-        sample.append(s)
-        levels.append(gather_points(p, s))                                  # (B, M, 3)
-        rows = gather_points(d2, s)                                         # (B, M, N) centres -> points
-        group.append(ball_query(rows, radius * radius_scaling ** k, nsample))
-        i, w = three_nn_weights(rows.transpose(1, 2))                       # (B, N, M) points -> centres
-        interp_idx.append(i)
-        interp_w.append(w)
-    return Geometry(levels, sample, group, interp_idx, interp_w)
 
 
 class LinearBN(nn.Module):
@@ -136,7 +41,7 @@ class LinearBN(nn.Module):
         else:              # running statistics folded into the weights: one addmm
             scale, shift = bn_affine(self.norm)
             y = F.linear(x, self.linear.weight * scale.unsqueeze(1), shift)
-        return torch.relu_(y) if self.relu else y
+        return torch.relu(y) if self.relu else y
 
 
 class SetAbstraction(nn.Module):
@@ -166,14 +71,21 @@ class SetAbstraction(nn.Module):
             scale, shift = bn_affine(self.first_norm)
             h = gather_points(F.linear(f, self.first_f.weight * scale.unsqueeze(1), shift), group) \
                 + F.linear(dp, self.first_dp.weight * scale.unsqueeze(1))
-        h = torch.relu_(h)
-        x = self.mlp(h).amax(dim=2)                                         # (B, M, C_out)
+        h = self.mlp[0](torch.relu(h))                                      # (B, M, K, mid)
+        b, m, k, mid = h.shape
+        x = linear_bn_max(h.reshape(b * m, k, mid), self.mlp[1].linear, self.mlp[1].norm)
+        x = x.reshape(b, m, -1)                                             # (B, M, C_out) max over K
         return torch.relu_(x + self.identity(gather_points(f, sample)))
 
 
 class FeaturePropagation(nn.Module):
     """3-NN inverse-distance interpolation from level k to level k-1, concat [skip, interpolated],
-    2x [1x1 conv (no bias) + BN + ReLU]."""
+    2x [1x1 conv (no bias) + BN + ReLU].
+
+    Computed without the concatenation: the first conv is linear in [skip, up] and the interpolation
+    is linear in the coarse features, so W [skip; interp(coarse)] = W_s skip + interp(W_c coarse): the
+    coarse features are projected at the coarse level (half the points, C_out <= C_c channels) and
+    interpolated after. Same parameters, same function."""
 
     def __init__(self, c_in: int, c_out: int):
         super().__init__()
@@ -181,8 +93,19 @@ class FeaturePropagation(nn.Module):
 
     def forward(self, skip, coarse, idx, w):
         # skip (B, N, C_s), coarse (B, M, C_c), idx/w (B, N, 3) -> (B, N, C_out)
-        up = (gather_points(coarse, idx) * w.unsqueeze(-1)).sum(2)          # (B, N, C_c)
-        return self.mlp(torch.cat([skip, up], dim=-1))
+        first = self.mlp[0]
+        weight = first.linear.weight                                        # (C_out, C_s + C_c)
+        shift = None
+        if not self.training:                                               # running statistics folded in
+            scale, shift = bn_affine(first.norm)
+            weight = weight * scale.unsqueeze(1)
+        c_s = skip.shape[-1]
+        coarse_proj = F.linear(coarse, weight[:, c_s:])                      # (B, M, C_out)
+        up = (gather_points(coarse_proj, idx) * w.unsqueeze(-1).to(coarse_proj.dtype)).sum(2)  # (B, N, C_out)
+        y = F.linear(skip, weight[:, :c_s], shift) + up
+        if self.training:
+            y = first.norm(y.reshape(-1, y.shape[-1])).reshape(y.shape)
+        return self.mlp[1](torch.relu(y))
 
 
 class PointNextEncoder(nn.Module):

@@ -18,7 +18,8 @@ import torch.nn as nn
 
 from .fusion import Fusion
 from .heads import PositionHead, RotationOpenHead
-from .pointnext import Geometry, PointNextDecoder, PointNextEncoder, build_geometry
+from .geometry import Geometry, build_geometry
+from .pointnext import PointNextDecoder, PointNextEncoder
 
 
 @dataclass
