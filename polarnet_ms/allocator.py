@@ -19,13 +19,22 @@ def tcmalloc_library() -> str | None:
     return ctypes.util.find_library("tcmalloc_minimal") or ctypes.util.find_library("tcmalloc")
 
 
-def reexec_with_tcmalloc(module: str) -> None:
-    """Replace this process with ``python -m module <same args>`` under tcmalloc, if it is available
-    and not yet loaded; otherwise return and go on with the system allocator."""
+def reexec_with_tcmalloc(module: str | None = None) -> None:
+    """Replace this process with the same command (``python -m module ...`` or ``python script ...``)
+    under tcmalloc, if it is available and not yet loaded; otherwise return and go on as is."""
     if os.environ.get("POLARNET_ALLOCATOR", "tcmalloc") != "tcmalloc" or "tcmalloc" in os.environ.get("LD_PRELOAD", ""):
         return
     lib = tcmalloc_library()
     if lib is None or not sys.platform.startswith("linux"):
         return
     env = dict(os.environ, LD_PRELOAD=" ".join(filter(None, [lib, os.environ.get("LD_PRELOAD", "")])))
-    os.execve(sys.executable, [sys.executable, "-m", module, *sys.argv[1:]], env)
+    command = ["-m", module] if module else [sys.argv[0]]
+    os.execve(sys.executable, [sys.executable, *command, *sys.argv[1:]], env)
+
+
+def tcmalloc_loaded() -> bool:
+    try:
+        with open("/proc/self/maps") as maps:
+            return "tcmalloc" in maps.read()
+    except OSError:
+        return False

@@ -1,34 +1,39 @@
-"""PolarNet speed on this machine: training iterations/s, inference ms per keystep, peak memory.
+"""PolarNet speed on this machine: the float32 baseline and the optimised path side by side, in one run.
 
-    .venv/bin/python scripts/bench_model.py [--width 64] [--layers 2] [--iters 3] [--keysteps 6]
+    .venv/bin/python scripts/bench_model.py [--width 64] [--episodes 8] [--keysteps 4] [--iters 3] [--json PATH]
 
-Training: one batch = 8 episodes x ``--keysteps`` keysteps (flattened), 2048 points, full
-forward + backward + AdamW step, with geometry in the forward and precomputed (as a loader worker
-would). Inference: ``PolarNetPolicy.act`` on a synthetic 4-camera 128x128 keystep, including the point
-cloud preprocessing. Runs on CPU, and on CUDA too when available.
+Training step: one batch of ``episodes x keysteps`` keysteps (32 by default), 2048 points, forward +
+backward + AdamW, geometry precomputed (as the loader's workers do):
+- ``fp32``: the plain layers (SA tail as Linear -> BatchNorm -> max), float32;
+- ``optimised``: what training runs by default (fused SA tail, projected FP, ``--precision auto``).
+Geometry: FPS + ball query + 3-NN for one 32-keystep batch (the CPU path of the loader).
+Inference: ``PolarNetPolicy.act`` on a synthetic 4-camera 128x128 keystep, preprocessing included,
+default precision. On CUDA (when present) the same figures and the peak memory, for 8 and 16 episodes.
+``--json PATH`` writes {"train_step_s": {"fp32", "optimised"}, "geometry_s", "inference_ms", ...}.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import resource
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from model_fixtures import make_episode  # noqa: E402
+from polarnet_ms import train
+from polarnet_ms.allocator import reexec_with_tcmalloc, tcmalloc_loaded
+from polarnet_ms.data.synthetic import make_episode
+from polarnet_ms.model import build_polarnet
+from polarnet_ms.model.pointnext import SetAbstraction
+from polarnet_ms.policy import PolarNetPolicy
+from polarnet_ms.precision import use_bf16
+from polarnet_ms.provenance import provenance
 
-from polarnet_ms import train  # noqa: E402
-from polarnet_ms.data.pointcloud import PointCloudConfig, process_keystep  # noqa: E402
-from polarnet_ms.model import build_polarnet  # noqa: E402
-from polarnet_ms.policy import PolarNetPolicy  # noqa: E402
 
-
-def batch(n: int, text_dim: int, g: torch.Generator) -> dict:
+def synthetic_batch(n: int, text_dim: int, g: torch.Generator) -> dict:
     fts = torch.randn(n, 2048, 10, generator=g)
     fts[..., :3] = torch.rand(n, 2048, 3, generator=g) * 2 - 1
     return dict(fts=fts, center=torch.zeros(n, 3), radius=torch.ones(n), step_id=torch.arange(n) % 12,
@@ -37,76 +42,106 @@ def batch(n: int, text_dim: int, g: torch.Generator) -> dict:
                 target=torch.tensor([[0.2, 0.1, 0.9, 1, 0, 0, 0, 0]]).repeat(n, 1))
 
 
-def bench_train(device: str, args) -> None:
-    g = torch.Generator().manual_seed(0)
-    model = build_polarnet(args.width, args.layers).to(device).train()
-    opt = train.make_optimizer(model, train.TrainConfig())
-    b = batch(8 * args.keysteps, 384, g)
-    for precompute in (False, True):
-        times, geo_s = [], 0.0
-        for i in range(args.iters + 1):
-            t0 = time.perf_counter()
-            bb = dict(b)
-            if precompute:
-                bb["geometry"] = model.geometry(b["fts"])
-                geo_s = time.perf_counter() - t0
-                t0 = time.perf_counter()
-            loss, _ = train.polarnet_loss(train.forward(model, bb, device), bb["target"].to(device))
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            if device == "cuda":
-                torch.cuda.synchronize()
-            if i:  # first iteration is warm-up
-                times.append(time.perf_counter() - t0)
-        label = "geometry precomputed (loader)" if precompute else "geometry in forward"
-        extra = f", geometry alone {geo_s:.2f} s/batch" if precompute else ""
-        print(f"[{device}] train {label}: {1 / np.mean(times):.3f} it/s ({np.mean(times):.2f} s/it, "
-              f"{8 * args.keysteps} keysteps/batch{extra})")
-
-
-def bench_infer(device: str, args, ckpt: Path, precision: str) -> None:
-    policy = PolarNetPolicy.from_checkpoint(str(ckpt), device=device, precision=precision)
-    ep = make_episode(0, res=128)
-    policy.act(ep.keysteps[0], ep.instructions[0], 0)          # warm-up, text encoded once
-    t_all, t_pre = [], []
-    for i in range(args.iters * 3):
-        ks = ep.keysteps[i % len(ep.keysteps)]
+def time_geometry(model, batch: dict, device: str, reps: int = 3) -> float:
+    fts = batch["fts"].to(device)
+    model.geometry(fts[:2])                                             # warm-up
+    times = []
+    for _ in range(reps):
         t0 = time.perf_counter()
-        process_keystep(ks, ep.task, policy.pc)
-        t_pre.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        policy.act(ks, ep.instructions[0], i % 5)
+        model.geometry(fts)
         if device == "cuda":
             torch.cuda.synchronize()
-        t_all.append(time.perf_counter() - t0)
-    print(f"[{device}, {precision}{' = bf16' if policy.bf16 else ''}] inference {1000 * np.median(t_all):.1f} "
-          f"ms/keystep median (preprocessing alone "
-          f"{1000 * np.median(t_pre):.1f} ms, {len(ep.keysteps[0].cameras)} cameras 128x128)")
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def time_train_step(args, device: str, keysteps: int, optimised: bool) -> float:
+    """Median seconds of a training step (first one is warm-up)."""
+    g = torch.Generator().manual_seed(0)
+    torch.manual_seed(0)
+    model = build_polarnet(args.width, args.layers).to(device).train()
+    for mod in model.modules():
+        if isinstance(mod, SetAbstraction):
+            mod.fused = optimised
+    bf16 = optimised and use_bf16("auto", torch.device(device))
+    opt = train.make_optimizer(model, train.TrainConfig())
+    batch = synthetic_batch(keysteps, 384, g)
+    batch["geometry"] = model.geometry(batch["fts"].to(device))
+    times = []
+    for i in range(args.iters + 1):
+        t0 = time.perf_counter()
+        with torch.autocast(torch.device(device).type, dtype=torch.bfloat16, enabled=bf16):
+            out = train.forward(model, batch, device)
+        loss, _ = train.polarnet_loss({k: v.float() for k, v in out.items()}, batch["target"].to(device))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if device == "cuda":
+            torch.cuda.synchronize()
+        if i:
+            times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def time_inference(args, device: str) -> float:
+    model = build_polarnet(args.width, args.layers)
+    ckpt = Path("/tmp/polarnet_bench.pt")
+    cfg = train.TrainConfig(width=args.width, num_layers=args.layers)
+    train.save_checkpoint(ckpt, model.eval(), train.make_optimizer(model, cfg), 0, cfg, ["pick_red_block"], "")
+    policy = PolarNetPolicy.from_checkpoint(str(ckpt), device=device)
+    ep = make_episode(0, res=128)
+    policy.act(ep.keysteps[0], ep.instructions[0], 0)                  # warm-up, text encoded once
+    times = []
+    for i in range(args.iters * 5):
+        t0 = time.perf_counter()
+        policy.act(ep.keysteps[i % len(ep.keysteps)], ep.instructions[0], i % 5)
+        if device == "cuda":
+            torch.cuda.synchronize()
+        times.append(time.perf_counter() - t0)
+    return 1000 * float(np.median(times))
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--width", type=int, default=64)
     p.add_argument("--layers", type=int, default=2)
+    p.add_argument("--episodes", type=int, default=8)
+    p.add_argument("--keysteps", type=int, default=4, help="keysteps per episode in a training batch")
     p.add_argument("--iters", type=int, default=3)
-    p.add_argument("--keysteps", type=int, default=6, help="keysteps per episode in a training batch")
+    p.add_argument("--json", type=Path, help="write the figures here")
     args = p.parse_args()
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    n = args.episodes * args.keysteps
+    info = provenance()
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, tcmalloc {'on' if tcmalloc_loaded() else 'off'}, "
+          f"native bf16 {use_bf16('auto', torch.device('cpu'))}; width {args.width}, {n} keysteps x 2048 points")
+    print(f"parameters: {sum(q.numel() for q in build_polarnet(args.width, args.layers).parameters()):,}")
+    result = {"device": "cpu", "keysteps": n, "width": args.width, "tcmalloc": tcmalloc_loaded(),
+              "versions": info["versions"], "machine": info["machine"]}
     model = build_polarnet(args.width, args.layers)
-    print(f"parameters: {sum(q.numel() for q in model.parameters()):,} (text_dim 384)")
-    ckpt = Path("/tmp/polarnet_bench.pt")
-    cfg = train.TrainConfig(width=args.width, num_layers=args.layers)
-    opt = train.make_optimizer(model, cfg)
-    train.save_checkpoint(ckpt, model.eval(), opt, 0, cfg, ["pick_red_block"], "")
-    for device in ["cpu"] + (["cuda"] if torch.cuda.is_available() else []):
-        for precision in ("fp32", "auto"):
-            bench_infer(device, args, ckpt, precision)
-        bench_train(device, args)
-        if device == "cuda":
-            print(f"[cuda] peak memory {torch.cuda.max_memory_allocated() / 2**30:.2f} GiB")
+    result["geometry_s"] = time_geometry(model, synthetic_batch(n, 384, torch.Generator().manual_seed(1)), "cpu")
+    print(f"[cpu] geometry (FPS, ball query, 3-NN) for {n} keysteps: {result['geometry_s']:.3f} s")
+    fp32 = time_train_step(args, "cpu", n, optimised=False)
+    optimised = time_train_step(args, "cpu", n, optimised=True)
+    result["train_step_s"] = {"fp32": fp32, "optimised": optimised}
+    print(f"[cpu] train step, fp32 baseline {fp32:.2f} s | optimised {optimised:.2f} s | {fp32 / optimised:.1f}x")
+    result["inference_ms"] = time_inference(args, "cpu")
+    print(f"[cpu] inference incl. preprocessing: {result['inference_ms']:.1f} ms/keystep (median)")
+    if torch.cuda.is_available():
+        cuda = result["cuda"] = {"name": torch.cuda.get_device_name()}
+        cuda["geometry_s"] = time_geometry(model.cuda(), synthetic_batch(n, 384, torch.Generator().manual_seed(1)), "cuda")
+        for episodes in (8, 16):
+            torch.cuda.reset_peak_memory_stats()
+            step = time_train_step(args, "cuda", episodes * args.keysteps, optimised=True)
+            cuda[f"train_step_s_{episodes}ep"] = step
+            cuda[f"peak_gib_{episodes}ep"] = torch.cuda.max_memory_allocated() / 2**30
+            print(f"[cuda] train step {episodes} episodes: {step:.3f} s, peak {cuda[f'peak_gib_{episodes}ep']:.2f} GiB")
+        cuda["inference_ms"] = time_inference(args, "cuda")
+        print(f"[cuda] geometry {cuda['geometry_s']:.3f} s, inference {cuda['inference_ms']:.1f} ms/keystep")
     print(f"peak host RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20:.2f} GiB")
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=1))
 
 
 if __name__ == "__main__":
+    reexec_with_tcmalloc()
     main()

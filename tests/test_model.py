@@ -1,5 +1,9 @@
 """PolarNet model: geometry against brute force, shapes through every stage, parameter count."""
 
+import copy
+import functools
+import os
+
 import numpy as np
 import pytest
 import torch
@@ -144,3 +148,76 @@ def test_parameter_count(text_dim, expected):
     assert sum(p.numel() for p in m.encoder.parameters()) == 2_102_144
     assert sum(p.numel() for p in m.decoder.parameters()) == 1_658_624
     assert sum(p.numel() for p in m.fusion.transformer.parameters()) == 8_408_064
+
+
+def _reference_fp(fp, skip, coarse, idx, w):
+    """Feature propagation as the textbook writes it: interpolate, concatenate, 2x conv + BN + ReLU."""
+    up = (torch.stack([coarse[b][idx[b]] for b in range(len(idx))]) * w.unsqueeze(-1)).sum(2)
+    return fp.mlp(torch.cat([skip, up], dim=-1))
+
+
+@pytest.mark.parametrize("train_mode", [True, False])
+def test_fused_stages_compute_the_reference_function(train_mode):
+    """The fused SA tail and the projected FP compute what the plain layers compute: outputs, every
+    parameter gradient and the BatchNorm running statistics (float64, so only rounding differs)."""
+    torch.manual_seed(0)
+    model = build_polarnet(width=8, num_layers=1).double()
+    for mod in model.modules():                                        # signs of gamma both ways
+        if isinstance(mod, torch.nn.BatchNorm1d):
+            mod.weight.data.uniform_(-1.5, 1.5)
+    reference = copy.deepcopy(model)
+    for mod in reference.modules():
+        if isinstance(mod, SetAbstraction):
+            mod.fused = False
+    for fp in reference.decoder.stages:
+        fp.forward = functools.partial(_reference_fp, fp)
+    args = [a.double() if a.is_floating_point() else a for a in inputs(b=3, n=128)]
+    model.train(train_mode), reference.train(train_mode)
+    torch.manual_seed(1)                                               # the same dropout masks
+    out = model(*args)
+    torch.manual_seed(1)
+    ref = reference(*args)
+    for key in ("pos", "quat", "open_logit", "heatmap"):
+        torch.testing.assert_close(out[key], ref[key], rtol=1e-9, atol=1e-11)
+    if not train_mode:
+        return
+    (out["pos"].sum() + out["quat"].square().sum() + out["open_logit"].sum()).backward()
+    (ref["pos"].sum() + ref["quat"].square().sum() + ref["open_logit"].sum()).backward()
+    for (name, p), q in zip(model.named_parameters(), reference.parameters()):
+        torch.testing.assert_close(p.grad, q.grad, rtol=1e-7, atol=1e-10, msg=name)
+    for (name, b), c in zip(model.named_buffers(), reference.buffers()):
+        torch.testing.assert_close(b, c, rtol=1e-9, atol=1e-12, msg=name)
+
+
+def _fit_fixed_batch(precision_bf16: bool, steps: int = 40) -> list[float]:
+    from polarnet_ms import train
+
+    torch.manual_seed(0)
+    model = build_polarnet(width=8, num_layers=1).train()
+    opt = train.make_optimizer(model, train.TrainConfig(lr=2e-3))
+    args = inputs(b=8, n=256)
+    target = torch.cat([torch.rand(8, 3) * 0.4 + torch.tensor([0.0, -0.2, 0.8]),
+                        torch.nn.functional.normalize(torch.randn(8, 4, generator=torch.Generator().manual_seed(3)), dim=-1),
+                        (torch.arange(8) % 2).float().unsqueeze(1)], 1)
+    geo = model.geometry(args[0])
+    losses = []
+    for _ in range(steps):
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision_bf16):
+            out = model(*args, geometry=geo)
+        loss, _ = train.polarnet_loss({k: v.float() for k, v in out.items()}, target)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    return losses
+
+
+def test_bf16_training_lowers_the_loss_as_float32_does():
+    """A fixed batch, the same initialisation: bf16 autocast (the optimised CPU path) and float32 both fit
+    it. Measured (1 thread): both fall from 5.2 to 0.028 (fp32) and 0.034 (bf16) in 40 steps; the bounds
+    leave a margin of 3x or more."""
+    torch.set_num_threads(1)
+    fp32, bf16 = _fit_fixed_batch(False), _fit_fixed_batch(True)
+    torch.set_num_threads(os.cpu_count() or 1)
+    assert fp32[-1] < 0.05 * fp32[0] and bf16[-1] < 0.05 * bf16[0], (fp32[::10], bf16[::10])
+    assert bf16[-1] < 2.0 * fp32[-1] + 0.05, (fp32[-1], bf16[-1])

@@ -1,4 +1,4 @@
-"""Point-cloud pipeline and cache on synthetic scenes (tests/model_fixtures.py)."""
+"""Point-cloud pipeline and cache on synthetic scenes (polarnet_ms/data/synthetic.py)."""
 
 import json
 from dataclasses import replace
@@ -6,7 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from model_fixtures import make_episode
+from polarnet_ms.data.synthetic import make_episode
 from polarnet_ms.data import cache as cache_mod
 from polarnet_ms.data.cache import CacheError, build_cache, load_episode, read_meta, text_cache
 from polarnet_ms.data.episode import TABLE_TOP_Z

@@ -19,7 +19,7 @@ import numpy as np
 from ..jsonlog import write_json
 from .episode import CameraFrame, Episode, Keystep
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 SCHEMA = f"polarnet-ms/dataset/{SCHEMA_VERSION}"
 TRAJECTORY = "trajectory"
 

@@ -50,14 +50,14 @@ class Geometry:
 # ------------------------------------------------------------------------------------------ numpy (CPU)
 
 def fps_numpy(p: np.ndarray, m: int) -> np.ndarray:
-    """p (N, 3) float32 -> (m,) int64 farthest point sample starting at index 0."""
+    """p (N, 3) -> (m,) int64 farthest point sample starting at index 0 (distances in float32)."""
     return fpsample.fps_sampling(np.ascontiguousarray(p, dtype=np.float32), m, start_idx=0).astype(np.int64)
 
 
 def ball_query_numpy(points: np.ndarray, centres: np.ndarray, radius: float, k: int) -> np.ndarray:
     """points (N, 3), centres (M, 3) -> (M, k) int64: the first k points in index order inside the ball."""
     pairs = cKDTree(centres).sparse_distance_matrix(cKDTree(points), radius, output_type="ndarray")
-    d2 = ((points[pairs["j"]] - centres[pairs["i"]]) ** 2).sum(1)    # float32, as the brute-force rule
+    d2 = ((points[pairs["j"]] - centres[pairs["i"]]) ** 2).sum(1)    # in the input dtype, as the brute-force rule
     pairs = pairs[d2 < radius * radius]
     order = np.lexsort((pairs["j"], pairs["i"]))                     # by centre, then point index
     i, j = pairs["i"][order], pairs["j"][order]
@@ -73,7 +73,7 @@ def ball_query_numpy(points: np.ndarray, centres: np.ndarray, radius: float, k: 
 def three_nn_numpy(fine: np.ndarray, coarse: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """fine (N, 3), coarse (M, 3) -> idx (N, 3) int64, inverse-distance weights (N, 3) float32."""
     d, idx = cKDTree(coarse).query(fine, k=3)
-    w = 1.0 / (d.astype(np.float32) + 1e-8)
+    w = 1.0 / (d.astype(fine.dtype) + 1e-8)
     return idx.astype(np.int64), w / w.sum(-1, keepdims=True)
 
 
@@ -161,7 +161,7 @@ def build_geometry(pos: torch.Tensor, radius: float = 0.05, radius_scaling: floa
     CPU tensors take the numpy path, other devices the batched torch path."""
     if pos.device.type != "cpu":
         return _torch_geometry(pos, radius, radius_scaling, nsample, stages)
-    clouds = [_cloud_geometry(p, radius, radius_scaling, nsample, stages) for p in pos.float().numpy()]
+    clouds = [_cloud_geometry(p, radius, radius_scaling, nsample, stages) for p in pos.numpy()]
     stacked = [[torch.from_numpy(np.stack([c[f][k] for c in clouds])) for k in range(len(clouds[0][f]))]
                for f in range(5)]
     return Geometry(*stacked)

@@ -49,7 +49,11 @@ class SetAbstraction(nn.Module):
     -> max over neighbours; plus a biased 1x1 conv of f at the centres; ReLU of the sum.
 
     The first conv is linear in [dp, f_j], so W [dp; f_j] = W_dp dp + W_f f_j: W_f is applied once per
-    point before grouping instead of once per (centre, neighbour) pair (K/2 = 16x fewer multiply-adds)."""
+    point before grouping instead of once per (centre, neighbour) pair (K/2 = 16x fewer multiply-adds).
+    The last conv, its BatchNorm and the max run as one op (``fused.linear_bn_max``); ``fused = False``
+    runs them as three (the reference the tests and the benchmark compare with)."""
+
+    fused = True
 
     def __init__(self, c_in: int, c_out: int, radius: float):
         super().__init__()
@@ -73,8 +77,10 @@ class SetAbstraction(nn.Module):
                 + F.linear(dp, self.first_dp.weight * scale.unsqueeze(1))
         h = self.mlp[0](torch.relu(h))                                      # (B, M, K, mid)
         b, m, k, mid = h.shape
-        x = linear_bn_max(h.reshape(b * m, k, mid), self.mlp[1].linear, self.mlp[1].norm)
-        x = x.reshape(b, m, -1)                                             # (B, M, C_out) max over K
+        if self.fused:
+            x = linear_bn_max(h.reshape(b * m, k, mid), self.mlp[1].linear, self.mlp[1].norm).reshape(b, m, -1)
+        else:
+            x = self.mlp[1](h).amax(dim=2)                                  # (B, M, C_out) max over K
         return torch.relu_(x + self.identity(gather_points(f, sample)))
 
 

@@ -44,14 +44,22 @@ WORKSPACE_X = (-0.075, 0.575)
 WORKSPACE_Y = (-0.455, 0.455)
 TABLE_X, TABLE_Y = (-0.7, 1.0), (-0.9, 0.9)
 CAMERA_SIZE = 128
-STATIC_CAMERAS = {  # name -> (eye, target), world metres
-    "left_shoulder": ((-0.15, 0.45, 1.50), (0.36, 0.0, 0.85)),
-    "right_shoulder": ((-0.15, -0.45, 1.50), (0.36, 0.0, 0.85)),
-    "front": ((1.25, 0.0, 1.40), (0.25, 0.0, 0.85)),
+# RLBench's static cameras as recorded RLBench observations carry them (obs.misc extrinsics and
+# intrinsics; docs/DATASET.md gives the sources): name -> (eye, point on the table top the optical axis
+# meets, far plane), world metres. No roll: image-up is world-up projected off the optical axis.
+STATIC_CAMERAS = {
+    "left_shoulder": ((-0.175, 0.20, 1.98), (0.389, 0.101, TABLE_TOP_Z), 3.2),
+    "right_shoulder": ((-0.175, -0.20, 1.98), (0.389, -0.101, TABLE_TOP_Z), 3.2),
+    "front": ((1.35, 0.0, 1.58), (-0.426, 0.0, TABLE_TOP_Z), 4.5),
 }
+STATIC_FOV_DEG = 40.0       # RLBench: |f| = 175.84 px at 128 px
+WRIST_FOV_DEG = 60.0        # RLBench: |f| = 110.85 px at 128 px
+WRIST_FAR = 3.5
+WRIST_TILT_DEG = 5.0        # RLBench's wrist camera is pitched ~5 deg toward the gripper axis
 # On panda_hand: camera +x along the hand's approach axis (+z), 5 cm off-axis (RLBench: ~9 cm
-# behind the tip, 5 cm off-axis).
-WRIST_MOUNT = sapien.Pose(p=[0.0465, -0.02, 0.036], q=[0.0, 0.70710678, 0.0, 0.70710678])
+# behind the tip, 5 cm off-axis), pitched down (toward the fingers) by WRIST_TILT_DEG.
+WRIST_MOUNT = sapien.Pose(p=[0.0465, -0.02, 0.036], q=[0.0, 0.70710678, 0.0, 0.70710678]) * sapien.Pose(
+    q=[np.cos(np.deg2rad(WRIST_TILT_DEG) / 2), 0.0, np.sin(np.deg2rad(WRIST_TILT_DEG) / 2), 0.0])
 SETTLE_STEPS = 10           # RLBench STEPS_BEFORE_EPISODE_START, in control steps of 0.05 s
 PLACEMENT_TRIES = 40        # RLBench retries init_episode up to 40 times on reset
 
@@ -135,10 +143,10 @@ class RLBenchEnv(BaseEnv):
     @property
     def _default_sensor_configs(self):
         configs = [CameraConfig(name, sapien_utils.look_at(eye, target), CAMERA_SIZE, CAMERA_SIZE,
-                                fov=np.deg2rad(60), near=0.01, far=10.0)
-                   for name, (eye, target) in STATIC_CAMERAS.items()]
-        configs.append(CameraConfig("wrist", WRIST_MOUNT, CAMERA_SIZE, CAMERA_SIZE, fov=np.deg2rad(60),
-                                    near=0.01, far=10.0, mount=self.agent.robot.links_map["panda_hand"]))
+                                fov=np.deg2rad(STATIC_FOV_DEG), near=0.01, far=far)
+                   for name, (eye, target, far) in STATIC_CAMERAS.items()]
+        configs.append(CameraConfig("wrist", WRIST_MOUNT, CAMERA_SIZE, CAMERA_SIZE, fov=np.deg2rad(WRIST_FOV_DEG),
+                                    near=0.01, far=WRIST_FAR, mount=self.agent.robot.links_map["panda_hand"]))
         return configs
 
     @property

@@ -1,4 +1,4 @@
-"""Synthetic keystep episodes for the learning-side tests: no simulator.
+"""Synthetic keystep episodes for tests and benchmarks of the learning side: no simulator.
 
 A toy scene in our world frame: floor (z = 0), a back wall (x = 1.8, outside the workspace box),
 a table top at TABLE_TOP_Z (x in [-0.4, 0.8], y in [-0.7, 0.7]) and a few coloured boxes on it,
