@@ -1,8 +1,10 @@
 """What chooses the next keystep action in an evaluation episode.
 
 An agent returns an :class:`Action` (a world TCP pose to reach, then a gripper setting) or None to
-stop. ``expert`` replays the task's scripted waypoints through the same harness (the upper bound),
-``noop`` keeps the gripper where it is (the floor), and a PolarNet checkpoint acts from observations.
+stop. ``expert`` hands the harness the task's scripted waypoints as poses and gripper states only,
+exactly what a checkpoint hands it (the ceiling a policy is compared with); ``expert-scripted`` keeps
+the waypoints' straight-line and collision flags (how the demos were made: it measures the data);
+``noop`` keeps the gripper where it is (the floor); a PolarNet checkpoint acts from observations.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from polarnet_ms.data.episode import Keystep
 class Action:
     pose: sapien.Pose                  # world TCP target (SAPIEN wxyz inside)
     gripper: float | None = None       # open amount to actuate to after arriving; None keeps it
+    scripted: bool = False             # an expert-scripted move: the two flags below apply
     ignore_collisions: bool = False
     linear: bool = False
 
@@ -26,12 +29,19 @@ class Action:
 class ExpertAgent:
     needs_observation = False
 
+    def __init__(self, scripted: bool = False):
+        self.scripted = scripted
+
     def reset(self, env, task: str, instruction: str) -> None:
         self._waypoints = env.unwrapped.expert()
 
     def act(self, env, keystep: Keystep | None, step: int) -> Action | None:
         wp = next(self._waypoints, None)
-        return None if wp is None else Action(wp.pose, wp.gripper, wp.ignore_collisions, wp.linear)
+        if wp is None:
+            return None
+        if self.scripted:
+            return Action(wp.pose, wp.gripper, True, wp.ignore_collisions, wp.linear)
+        return Action(wp.pose, wp.gripper)
 
 
 class NoopAgent:
@@ -68,9 +78,12 @@ class PolarNetAgent:
         return Action(sapien.Pose(p=a[:3], q=[w, x, y, z]), gripper=1.0 if a[7] > 0.5 else 0.0)
 
 
+BUILTIN_AGENTS = ("expert", "expert-scripted", "noop")
+
+
 def make_agent(spec: str, cameras: tuple[str, ...] | None = None):
-    if spec == "expert":
-        return ExpertAgent()
+    if spec in ("expert", "expert-scripted"):
+        return ExpertAgent(scripted=spec == "expert-scripted")
     if spec == "noop":
         return NoopAgent()
     return PolarNetAgent(spec, cameras)

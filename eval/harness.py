@@ -1,11 +1,21 @@
-"""One evaluation episode, as PolarNet's evaluation runs it (reference §4, spec §1.8).
+"""One evaluation episode, as PolarNet's evaluation runs it on RLBench.
 
-At most ``max_steps`` keysteps. Each step: observe (render) if the agent needs it, ask for an
-action, reach the pose with collision-checked planning keeping the previous gripper state (if no
-collision-free path exists, retry ignoring collisions, counted; an expert's straight-line move with no
-continuous IK is reached in joint space instead, counted), re-try the move while it ends more
-than 5 cm away, then actuate the gripper if the requested state differs. Success at any moment ends
-the episode; a target outside the workspace or a planning failure ends it as a failure.
+At most ``max_steps`` keysteps. Each step: observe (render) if the agent needs it, ask for an action
+(a TCP pose and a gripper state), check it against the workspace, reach the pose keeping the previous
+gripper state, re-try the move while it ends more than 5 cm away (PolarNet's ``Mover``, at most
+``max_tries``), then actuate the gripper if the requested state differs. Success at any moment ends the
+episode; a target outside the workspace or a planning failure ends it as a failure.
+
+Every agent's pose is reached by :func:`reach_pose`, RLBench's ``EndEffectorPoseViaPlanning``
+(``rlbench/action_modes/arm_action_modes.py``): ``arm.get_path`` plans a straight Cartesian line first
+and a sampling-based path only when no linear path exists, then the path is timed (toppra) and tracked.
+``collisions``:
+- ``check`` (default): RLBench's ``ignore_collisions=False`` branch. Objects the arm already touches are
+  left out, the plan is collision-checked (coal), and when none is found it plans once more without
+  checks (counted as a collision retry);
+- ``ignore``: nothing is checked, as PolarNet's published evaluation (``collision_checking=False``).
+The scripted expert with its per-waypoint flags (``expert-scripted``: how the demos were made) keeps
+its declared straight-line and collision settings instead.
 """
 
 from __future__ import annotations
@@ -34,6 +44,10 @@ class EpisodeConfig:
     cameras: tuple[str, ...] = ("left_shoulder", "right_shoulder", "wrist", "front")
     camera_perturb: float = 0.0    # PolarNet robustness factor F: +-F cm, +-5F deg on static cameras
     instruction: str = "random"    # "random" paraphrase per episode (PolarNet) or "first" (PerAct)
+    collisions: str = "check"      # check | ignore (see the module docstring)
+
+
+COLLISION_MODES = ("check", "ignore")
 
 
 def episode_instruction(instructions: list[str], seed: int, how: str) -> str:
@@ -42,6 +56,30 @@ def episode_instruction(instructions: list[str], seed: int, how: str) -> str:
 
 def _inside_workspace(p: np.ndarray) -> bool:
     return ACTION_X[0] <= p[0] <= ACTION_X[1] and ACTION_Y[0] <= p[1] <= ACTION_Y[1] and ACTION_Z[0] <= p[2] <= ACTION_Z[1]
+
+
+def reach_pose(executor: ArmExecutor, pose, collisions: str):
+    """Every agent's move: RLBench's linear-first planning in ``collisions`` mode (module docstring).
+    Returns (MoveReport, collision retries 0/1, linear fallbacks 0)."""
+    if collisions == "ignore":
+        return executor.move_to(pose, True, stop_on_success=True, linear_first=True), 0, 0
+    try:
+        return executor.move_to(pose, False, stop_on_success=True, linear_first=True), 0, 0
+    except PlanningError:
+        return executor.move_to(pose, True, stop_on_success=True, linear_first=True), 1, 0
+
+
+def scripted_move(executor: ArmExecutor, action):
+    """The demo-time expert's move with its declared flags: a straight line with no continuous IK is
+    reached in joint space instead, a blocked checked move is retried without checks (each counted)."""
+    try:
+        return executor.move_to(action.pose, action.ignore_collisions, action.linear, stop_on_success=True), 0, 0
+    except PlanningError as exc:
+        if exc.reason == "linear":
+            return executor.move_to(action.pose, action.ignore_collisions, False, stop_on_success=True), 0, 1
+        if action.ignore_collisions:
+            raise
+        return executor.move_to(action.pose, True, action.linear, stop_on_success=True), 1, 0
 
 
 def run_episode(env, agent, task: str, seed: int, cfg: EpisodeConfig) -> dict:
@@ -74,18 +112,12 @@ def run_episode(env, agent, task: str, seed: int, cfg: EpisodeConfig) -> dict:
             break
         try:
             for attempt in range(cfg.max_tries):
-                ignore = action.ignore_collisions
-                try:
-                    report = executor.move_to(action.pose, ignore, action.linear, stop_on_success=True)
-                except PlanningError as exc:
-                    if exc.reason == "linear":  # no continuous straight-line IK: reach the pose in joint space
-                        linear_fallbacks += 1
-                        report = executor.move_to(action.pose, ignore, False, stop_on_success=True)
-                    elif ignore:
-                        raise
-                    else:
-                        collision_retries += 1
-                        report = executor.move_to(action.pose, True, action.linear, stop_on_success=True)
+                if action.scripted:
+                    report, retried, fell_back = scripted_move(executor, action)
+                else:
+                    report, retried, fell_back = reach_pose(executor, action.pose, cfg.collisions)
+                collision_retries += retried
+                linear_fallbacks += fell_back
                 clock["planning"] += (report.timings_ms["plan"] + report.timings_ms["timing"]) / 1e3
                 clock["simulation"] += report.timings_ms["execute"] / 1e3
                 if executor.success_seen or report.tcp_error <= REACHED_TOLERANCE:

@@ -1,7 +1,10 @@
 """python -m eval.mtmv --ckpt CKPT — multi-task multi-variation evaluation on a CPU.
 
-CKPT is a PolarNet checkpoint, ``expert`` (the scripted expert through the same harness: the upper
-bound) or ``noop`` (the gripper stays put: the floor). Each task runs ``--episodes`` episodes with
+CKPT is a PolarNet checkpoint, ``expert`` (the scripted expert's waypoints as poses and gripper states,
+through exactly the path a checkpoint's actions take: the ceiling), ``expert-scripted`` (the expert
+with its per-waypoint straight-line/collision flags, as demo_gen runs it) or ``noop`` (the floor).
+``--collisions check`` (default) plans with coal collision checks as RLBench's ``ignore_collisions=False``
+branch; ``--collisions ignore`` is PolarNet's published protocol. Each task runs ``--episodes`` episodes with
 seeds ``--seed + i``; each episode's variation is drawn from its seed over all variations. Test seeds
 start at 1,000,000 by default, disjoint from demo_gen's (0 upward, a few hundred per task).
 Results are appended to OUT/results.jsonl as episodes finish (an interrupted run resumes); the report
@@ -82,7 +85,9 @@ def evaluate_one(spec: str, task: str, index: int, seed: int, cfg: dict, cameras
 # ----- orchestration --------------------------------------------------------------------------------
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m eval.mtmv", description=__doc__.splitlines()[0])
-    p.add_argument("--ckpt", required=True, help="PolarNet checkpoint, 'expert' or 'noop'")
+    p.add_argument("--ckpt", required=True, help="PolarNet checkpoint, 'expert', 'expert-scripted' or 'noop'")
+    p.add_argument("--collisions", choices=("check", "ignore"), default="check",
+                   help="check: coal-checked plans, once more unchecked if none (default); ignore: PolarNet's protocol")
     p.add_argument("--tasks", default="all", help="comma-separated task names or 'all'")
     p.add_argument("--episodes", type=int, default=25, help="episodes per task (default 25)")
     p.add_argument("--seed", type=int, default=TEST_SEED_START, help=f"first test seed (default {TEST_SEED_START})")
@@ -112,7 +117,9 @@ def _validate(args) -> tuple[list[str], list[str] | None, Path]:
         unknown = sorted(set(cameras) - set(ALL_CAMERAS))
         if unknown or not cameras:
             raise EvalError(f"--cameras {args.cameras!r}: choose from {', '.join(ALL_CAMERAS)}")
-    if args.ckpt not in ("expert", "noop"):
+    from eval.agents import BUILTIN_AGENTS
+
+    if args.ckpt not in BUILTIN_AGENTS:
         from polarnet_ms.checkpoint import CheckpointError, load_checkpoint
 
         try:
@@ -122,7 +129,8 @@ def _validate(args) -> tuple[list[str], list[str] | None, Path]:
         missing = sorted(set(ckpt["tasks"]) - set(task_defs.TASKS))
         if len(set(ckpt["tasks"])) > 1 and missing:
             raise EvalError(f"checkpoint {args.ckpt} knows tasks this suite lacks: {', '.join(missing)}")
-    out = args.out or Path("runs/eval") / (args.ckpt if args.ckpt in ("expert", "noop") else Path(args.ckpt).parent.name or "ckpt")
+    name = args.ckpt if args.ckpt in BUILTIN_AGENTS else "-".join(filter(None, [Path(args.ckpt).parent.name, Path(args.ckpt).stem]))
+    out = args.out or Path("runs/eval") / f"{name}-{args.collisions}"
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".write_test"
@@ -144,7 +152,7 @@ def run(args) -> dict:
 
     tasks, cameras, out = _validate(args)
     cfg = dict(max_steps=args.max_steps, max_tries=args.max_tries, camera_perturb=args.camera_perturb,
-               instruction=args.instruction)
+               instruction=args.instruction, collisions=args.collisions)
     settings = dict(agent=args.ckpt, seed=args.seed, cameras=cameras, **cfg)
     config_path = out / "config.json"
     if config_path.exists():

@@ -1,4 +1,4 @@
-"""python -m eval.mtmv: expert vs noop, resume, worker-count and backend independence, bad input."""
+"""python -m eval.mtmv: scripted expert vs noop, resume, worker-count and backend independence, bad input."""
 
 import json
 
@@ -30,7 +30,7 @@ def per_task(out):
 @pytest.fixture(scope="module")
 def expert_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("eval") / "expert"
-    run = mtmv("--ckpt", "expert", "--episodes", 4, "--workers", 2, "--out", out)
+    run = mtmv("--ckpt", "expert-scripted", "--episodes", 4, "--workers", 2, "--out", out)
     assert run.returncode == 0, run.stderr[-3000:]
     return out
 
@@ -58,17 +58,17 @@ def test_resumed_run_gives_the_same_report(expert_run, tmp_path):
     (out / "config.json").write_text((expert_run / "config.json").read_text())
     lines = (expert_run / "results.jsonl").read_text().splitlines()
     (out / "results.jsonl").write_text("\n".join(lines[:3]) + "\n" + lines[3][:40])  # torn last line
-    run = mtmv("--ckpt", "expert", "--episodes", 4, "--workers", 2, "--out", out)
+    run = mtmv("--ckpt", "expert-scripted", "--episodes", 4, "--workers", 2, "--out", out)
     assert run.returncode == 0, run.stderr[-3000:]
     assert rows(out) == rows(expert_run)
     assert per_task(out) == per_task(expert_run)
 
 
 def test_results_identical_across_workers_and_backends(expert_run, tmp_path):
-    run = mtmv("--ckpt", "expert", "--episodes", 4, "--workers", 1, "--out", tmp_path / "one")
+    run = mtmv("--ckpt", "expert-scripted", "--episodes", 4, "--workers", 1, "--out", tmp_path / "one")
     assert run.returncode == 0, run.stderr[-3000:]
     assert rows(tmp_path / "one") == rows(expert_run)
-    run = mtmv("--ckpt", "expert", "--tasks", "push_buttons", "--episodes", 4, "--workers", 2,
+    run = mtmv("--ckpt", "expert-scripted", "--tasks", "push_buttons", "--episodes", 4, "--workers", 2,
                "--backend", "ray", "--out", tmp_path / "ray")
     assert run.returncode == 0, run.stderr[-3000:]
     assert rows(tmp_path / "ray") == [r for r in rows(expert_run) if r["task"] == "push_buttons"]
@@ -106,6 +106,6 @@ def test_incompatible_checkpoint_and_changed_settings_are_refused(expert_run, tm
     run = mtmv("--ckpt", tmp_path / "future.pt")
     assert run.returncode == 2 and "schema 999" in run.stderr
     before = (expert_run / "results.jsonl").read_text()
-    run = mtmv("--ckpt", "expert", "--episodes", 4, "--max-steps", 5, "--out", expert_run)
+    run = mtmv("--ckpt", "expert-scripted", "--episodes", 4, "--max-steps", 5, "--out", expert_run)
     assert run.returncode == 2 and "other settings (max_steps)" in run.stderr
     assert (expert_run / "results.jsonl").read_text() == before

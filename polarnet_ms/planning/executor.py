@@ -99,17 +99,24 @@ class ArmExecutor:
         return world
 
     # ----- motion ------------------------------------------------------------------------------
-    def plan(self, target: sapien.Pose, ignore_collisions: bool = False, linear: bool = False):
-        """Return (joint path (N, 9), planner name). Raises PlanningError."""
+    def plan(self, target: sapien.Pose, ignore_collisions: bool = False, linear: bool = False,
+             linear_first: bool = False):
+        """Return (joint path (N, 9), planner name). Raises PlanningError.
+
+        ``linear``: a straight Cartesian line or nothing (an expert's declared move). ``linear_first``:
+        RLBench's ``arm.get_path`` -- the straight line when it has continuous IK (and, with collision
+        checks, is free), else a joint-space plan (joint line, else RRT-Connect)."""
         start = self.qpos()
         world = None if ignore_collisions else self.world()
-        if linear:
+        if linear or linear_first:
             path = cartesian_line(self.kin, start, target, self.rng)
-            if path is None:
-                raise PlanningError("linear", "no continuous IK along the straight line")
-            if world is not None and not world.path_free(path):
+            free = path is not None and (world is None or world.path_free(path))
+            if free:
+                return path, "linear"
+            if linear:
+                if path is None:
+                    raise PlanningError("linear", "no continuous IK along the straight line")
                 raise PlanningError("plan", "the straight line is blocked")
-            return path, "linear"
         accept = None if world is None else (lambda q: not world.in_collision(q))
         goal = self.kin.solve(target, start, self.rng, accept=accept)
         if goal is None:
@@ -130,9 +137,9 @@ class ArmExecutor:
         self.success_seen = self.success_seen or bool(np.asarray(info["success"]).any())
 
     def move_to(self, target: sapien.Pose, ignore_collisions: bool = False, linear: bool = False,
-                stop_on_success: bool = False) -> MoveReport:
+                stop_on_success: bool = False, linear_first: bool = False) -> MoveReport:
         t0 = time.perf_counter()
-        path, planner = self.plan(target, ignore_collisions, linear)
+        path, planner = self.plan(target, ignore_collisions, linear, linear_first)
         t1 = time.perf_counter()
         trajectory = time_parameterize(path[:, :ARM_DOF], self.dt, self.velocity_scale, self.velocity_scale)
         t2 = time.perf_counter()

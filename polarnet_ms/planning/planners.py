@@ -83,16 +83,17 @@ def shortcut(path: np.ndarray, path_free: PathFree, rng: np.random.Generator, tr
 
 
 def cartesian_line(kin: PandaKinematics, start_q: np.ndarray, goal: sapien.Pose, rng: np.random.Generator,
-                   step: float = 0.01, max_joint_jump: float = 0.25) -> np.ndarray | None:
-    """Straight TCP line (position lerp, orientation slerp) by chained IK; None if it breaks."""
+                   step: float = 0.01, rot_step: float = 0.05, max_joint_jump: float = 0.25) -> np.ndarray | None:
+    """Straight TCP line (position lerp, orientation slerp) by chained IK, a waypoint every ``step``
+    metres and every ``rot_step`` radians of hand rotation; None if it breaks."""
     start = kin.tcp_pose(start_q)
-    n = max(2, int(np.ceil(np.linalg.norm(goal.p - start.p) / step)) + 1)
     q0, q1 = np.asarray(start.q, dtype=np.float64), np.asarray(goal.q, dtype=np.float64)
     if np.dot(q0, q1) < 0:
         q1 = -q1
+    omega = np.arccos(np.clip(np.dot(q0, q1), -1.0, 1.0))                  # half the rotation angle
+    n = max(2, int(np.ceil(np.linalg.norm(goal.p - start.p) / step)) + 1, int(np.ceil(2 * omega / rot_step)) + 1)
     path, q = [start_q], start_q
     for t in np.linspace(0.0, 1.0, n)[1:]:
-        omega = np.arccos(np.clip(np.dot(q0, q1), -1.0, 1.0))
         quat = q0 if omega < 1e-6 else (np.sin((1 - t) * omega) * q0 + np.sin(t * omega) * q1) / np.sin(omega)
         pose = sapien.Pose(p=(1 - t) * start.p + t * goal.p, q=quat / np.linalg.norm(quat))
         nxt = kin.solve(pose, q, rng, restarts=0, max_iterations=1000)
