@@ -36,6 +36,9 @@ def run_demo(env: TrajectoryRecorder, task: str, seed: int, variation: int | Non
         env.reset(seed=seed, options={} if variation is None else {"variation": variation})
     except BoundaryError:
         return DemoResult(seed, -1 if variation is None else variation, False, "spawn_boundary")
+    if not base.reset_feasible:
+        return DemoResult(seed, base.variation, False, "reset_infeasible",
+                          stats=dict(placement_attempts=base.placement_attempts))
     executor = ArmExecutor(env, planner_rng(seed))
     waypoint_frames, motion_ends, settled_frames, names, planning_ms, planners = [], [], [], [], 0.0, []
     # RLBench's arm tracks its path exactly and it records no frames while the gripper actuates;

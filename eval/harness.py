@@ -91,6 +91,10 @@ def run_episode(env, agent, task: str, seed: int, cfg: EpisodeConfig) -> dict:
     if cfg.camera_perturb:
         base.perturb_static_cameras(np.random.default_rng([seed, 4]), cfg.camera_perturb)
     instruction = episode_instruction(type(base).instructions(base.variation), seed, cfg.instruction)
+    if not base.reset_feasible:  # RLBench would have raised at reset: not the policy's failure
+        return dict(task=task, seed=seed, variation=base.variation, instruction=instruction, success=False,
+                    reason="reset_infeasible", keysteps=0, collision_retries=0, move_retries=0, linear_fallbacks=0,
+                    wall_s=time.perf_counter() - start, time_s={k: round(v, 4) for k, v in clock.items()})
     agent.reset(env, task, instruction)
     executor = ArmExecutor(env, planner_rng(seed))
     clock["simulation"] += time.perf_counter() - start

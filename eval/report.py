@@ -25,11 +25,14 @@ def summarise(rows: list[dict], tasks: list[str]) -> dict:
     for task in tasks:
         mine = [r for r in rows if r["task"] == task]
         wins = sum(r["success"] for r in mine)
+        feasible = [r for r in mine if r["reason"] != "reset_infeasible"]
         time_s = {k: float(np.mean([r["time_s"][k] for r in mine])) for k in ("policy", "planning", "simulation", "rendering")} if mine else {}
         per_task[task] = dict(
             n=len(mine), successes=wins, success_rate=wins / len(mine) if mine else 0.0,
             ci95=wilson_interval(wins, len(mine)),
             failures_by_reason=dict(Counter(r["reason"] for r in mine if not r["success"])),
+            reset_infeasible=len(mine) - len(feasible),
+            success_rate_feasible=wins / len(feasible) if feasible else 0.0,  # infeasible resets left out
             mean_keysteps=float(np.mean([r["keysteps"] for r in mine])) if mine else 0.0,
             collision_retries=sum(r["collision_retries"] for r in mine),
             mean_episode_s=float(np.mean([r["wall_s"] for r in mine])) if mine else 0.0,
@@ -40,12 +43,15 @@ def summarise(rows: list[dict], tasks: list[str]) -> dict:
 
 
 def markdown(report: dict, title: str) -> str:
-    lines = [f"# {title}", "", "| task | success | 95% CI | n | failures |", "|---|---|---|---|---|"]
+    lines = [f"# {title}", "", "| task | success | 95% CI | n | failures | success, feasible resets only |",
+             "|---|---|---|---|---|---|"]
     for task, v in report["per_task"].items():
         lo, hi = v["ci95"]
         fails = ", ".join(f"{k} {n}" for k, n in sorted(v["failures_by_reason"].items())) or "-"
-        lines.append(f"| {task} | {100 * v['success_rate']:.1f}% | {100 * lo:.0f}–{100 * hi:.0f}% | {v['n']} | {fails} |")
-    lines.append(f"| **mean** | **{100 * report['mean_success_rate']:.1f}%** | | {report['episodes']} | |")
+        feasible = f"{100 * v['success_rate_feasible']:.1f}% of {v['n'] - v['reset_infeasible']}"
+        lines.append(f"| {task} | {100 * v['success_rate']:.1f}% | {100 * lo:.0f}–{100 * hi:.0f}% | {v['n']} | {fails} | {feasible} |")
+    lines.append(f"| **mean** | **{100 * report['mean_success_rate']:.1f}%** | | {report['episodes']} | "
+                 f"reset_infeasible {sum(v['reset_infeasible'] for v in report['per_task'].values())} | |")
     return "\n".join(lines) + "\n"
 
 

@@ -85,3 +85,19 @@ def test_expert_and_checkpoint_actions_take_one_path(make_env, monkeypatch):
     assert calls["reach"] == row["keysteps"] + 3 and calls["scripted"] == 0
     harness.run_episode(env, ExpertAgent(scripted=True), "open_drawer", 1_000_001, cfg)
     assert calls["scripted"] >= 3
+
+
+def test_a_reset_with_no_feasible_placement_is_recorded_not_blamed(make_env, monkeypatch):
+    from eval.report import summarise
+    from polarnet_ms.sim import base_env
+
+    env = make_env("open_drawer")
+    monkeypatch.setattr(base_env, "waypoints_reachable", lambda *a, **k: False)
+    row = harness.run_episode(env, ExpertAgent(), "open_drawer", 1_000_003, harness.EpisodeConfig())
+    assert env.unwrapped.placement_attempts == base_env.PLACEMENT_TRIES and not env.unwrapped.reset_feasible
+    assert row["reason"] == "reset_infeasible" and not row["success"] and row["keysteps"] == 0
+    monkeypatch.undo()
+    ok = harness.run_episode(env, ExpertAgent(), "open_drawer", 1_000_001, harness.EpisodeConfig())
+    summary = summarise([row, ok], ["open_drawer"])["per_task"]["open_drawer"]
+    assert summary["reset_infeasible"] == 1 and summary["success_rate"] == 0.5
+    assert summary["success_rate_feasible"] == 1.0

@@ -192,11 +192,15 @@ class RLBenchEnv(BaseEnv):
         self.agent.reset(REST_QPOS)
         self.agent.robot.set_joint_drive_targets(torch.tensor(REST_QPOS, dtype=torch.float32)[None], self.agent.robot.active_joints)
         check_rng = np.random.default_rng([seed, 1])  # IK restarts must not shift the episode's draws
+        # RLBench retries a placement its demo cannot reach and raises after PLACEMENT_TRIES; here the
+        # last placement is kept and flagged, so callers record it (reason "reset_infeasible").
+        self.reset_feasible = False
         for self.placement_attempts in range(1, PLACEMENT_TRIES + 1):
             self.task_pose = self._sample_task_pose(rng)
             self.success_condition = self.init_episode(self.variation, rng)
             if waypoints_reachable(self._kinematics(), REST_QPOS, self.expert(), check_rng,
                                    self.feasibility_joint_margin, self.feasibility_reach_margin):
+                self.reset_feasible = True
                 break
         self._settle()
 
