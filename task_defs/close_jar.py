@@ -19,6 +19,8 @@ twisted as RLBench's demo does; success is the spec's rule. RLBench fixes the ha
 task's (euler (-pi, 0, -pi)); the lid and jars are round, so our expert may flip it by pi about
 the approach axis (the same grasp) to centre the wrist joint over the twist. The renderable
 light-cyan spawn plane of RLBench's model is not drawn.
+Grasping: RLBench attaches the grasped object to the gripper when the fingers close on it; here the
+fingers hold it by friction alone (a real grasp, which can slip), as in every task of this suite.
 """
 
 import numpy as np

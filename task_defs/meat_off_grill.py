@@ -14,6 +14,8 @@ open; top-down at the meat with the fingers across it, close (ignore_collisions)
 (ignore_collisions); 12 cm above the shelf's centre; 1 cm above the shelf, open. Of the two
 equivalent top-down grasps (flipped by pi about the approach axis) the expert takes the one that
 centres the wrist joint.
+Grasping: RLBench attaches the grasped object to the gripper when the fingers close on it; here the
+fingers hold it by friction alone (a real grasp, which can slip), as in every task of this suite.
 """
 
 import numpy as np

@@ -16,6 +16,8 @@ Deviations: our handle stands 4.5 cm proud of the drawer's inner front face (RLB
 lies 5.9 cm behind it) rather than to the handle. The chest top is 2 mm lower than RLBench's, so
 the block rests at z 0.487 instead of 0.489. The top-down grasps close the fingers along the
 task's x so the open fingers clear the drawer's front panel at the drop.
+Grasping: RLBench attaches the grasped object to the gripper when the fingers close on it; here the
+fingers hold it by friction alone (a real grasp, which can slip), as in every task of this suite.
 """
 
 import numpy as np

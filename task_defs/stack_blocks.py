@@ -18,6 +18,8 @@ above it (ignore_collisions); above the platform at 15.5 + 6k cm; 5 cm lower, op
 Port choices: the blocks are gripped between the finger pads' centres (our TCP), so RLBench's
 tip heights are TCP heights here. RLBench re-chooses a plane on every sampling try; we choose one
 by area and try it, re-choosing while its spot search fails.
+Grasping: RLBench attaches the grasped object to the gripper when the fingers close on it; here the
+fingers hold it by friction alone (a real grasp, which can slip), as in every task of this suite.
 """
 
 import numpy as np

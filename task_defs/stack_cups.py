@@ -81,7 +81,7 @@ class StackCups(RLBenchEnv):
                 f"keeping the {colour} cup on the table, stack the other two onto it"]
 
     def graspable(self):
-        return [self.cups["cup1"], self.cups["cup3"]]
+        return [self.cups["cup1"], self.cups["cup2"], self.cups["cup3"]]  # holding any cup blocks success
 
     def init_episode(self, variation, rng):
         others = [k for k in range(len(COLORS)) if k != variation]

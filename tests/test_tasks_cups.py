@@ -125,3 +125,11 @@ def test_mug_hung_on_a_spoke_stays_and_counts(make_env):
     place(mug1, sapien.Pose(tree.p + tree.to_transformation_matrix()[:3, 0] * 0.16))
     simulate(base, 0.5)
     assert not base.success_condition()
+
+
+def test_holding_any_stack_cups_cup_blocks_success(make_env):
+    """RLBench's NothingGrasped covers all three cups, the base cup too."""
+    env = make_env("stack_cups")
+    env.reset(seed=0)
+    cups = env.unwrapped.cups
+    assert {id(c) for c in env.unwrapped.graspable()} == {id(cups[k]) for k in ("cup1", "cup2", "cup3")}
