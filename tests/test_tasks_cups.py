@@ -129,7 +129,7 @@ def test_mug_hung_on_a_spoke_stays_and_counts(make_env):
 
 def test_holding_any_stack_cups_cup_blocks_success(make_env):
     """RLBench's NothingGrasped covers all three cups, the base cup too."""
-    env = make_env("stack_cups")
+    env = make_env(stack_cups.StackCups)
     env.reset(seed=0)
     cups = env.unwrapped.cups
     assert {id(c) for c in env.unwrapped.graspable()} == {id(cups[k]) for k in ("cup1", "cup2", "cup3")}
