@@ -126,3 +126,19 @@ def test_precomputed_geometry_batches_match_model(data):
         a = train.forward(model, batch, "cpu")
         b = train.forward(model, {k: v for k, v in batch.items() if k != "geometry"}, "cpu")
     torch.testing.assert_close(a["pos"], b["pos"])
+
+
+def test_export_keeps_the_policy_in_half_the_bytes(overfit, data, tmp_path):
+    from polarnet_ms import export
+
+    _, eps, _ = data
+    info = export.export(overfit, tmp_path / "shipped.pt")
+    ck = torch.load(tmp_path / "shipped.pt", weights_only=False)
+    assert ck["weights_only"] and "optimizer" not in ck and ck["step"] == 600
+    assert all(v.dtype == torch.float16 for v in ck["model"].values() if v.is_floating_point())
+    assert info["bytes"] < 0.6 * overfit.stat().st_size / 3           # Adam's two moments and fp32 gone
+    full, half = PolarNetPolicy.from_checkpoint(str(overfit)), PolarNetPolicy.from_checkpoint(str(tmp_path / "shipped.pt"))
+    for k in range(3):
+        a, b = full.act(eps[0].keysteps[k], eps[0].instructions[0], k), half.act(eps[0].keysteps[k], eps[0].instructions[0], k)
+        assert np.linalg.norm(a[:3] - b[:3]) < 0.005 and a[7] == b[7]
+    assert export.main(["--ckpt", str(tmp_path / "missing.pt"), "--out", str(tmp_path / "x.pt")]) == 2
