@@ -32,6 +32,7 @@ import json
 import os
 from pathlib import Path
 import sys
+import time
 
 import numpy as np
 import torch
@@ -268,9 +269,11 @@ def lr_factor(step: int, cfg: TrainConfig) -> float:
     return max((cfg.num_steps - step) / max(cfg.num_steps - cfg.warmup_steps, 1), 1e-5)
 
 
-def save_checkpoint(path: Path, model, optimizer, step: int, cfg: TrainConfig, tasks: list[str], text_path: str):
+def save_checkpoint(path: Path, model, optimizer, step: int, cfg: TrainConfig, tasks: list[str], text_path: str,
+                    wall_s: float = 0.0):
+    """``wall_s``: training wall time up to this step, summed over resumed runs (seconds)."""
     raw = model.module if hasattr(model, "module") else model
-    atomic_save({"schema": CHECKPOINT_SCHEMA, "step": step, "model_config": asdict(raw.cfg),
+    atomic_save({"schema": CHECKPOINT_SCHEMA, "step": step, "wall_s": wall_s, "model_config": asdict(raw.cfg),
                  "train_config": asdict(cfg), "pointcloud": asdict(cfg.pointcloud()), "tasks": tasks,
                  "text_encoder": {"name": cfg.text_encoder, "path": text_path},
                  "versions": versions(), "model": raw.state_dict(), "optimizer": optimizer.state_dict(),
@@ -392,6 +395,7 @@ def train(cfg: TrainConfig) -> dict:
     tasks = [meta["task"] for _, meta in caches]
     model.train()
     step = start
+    wall_before, t_start = (resumed or {}).get("wall_s", 0.0), time.perf_counter()
     for batch in tqdm(loader, total=cfg.num_steps - start, initial=0, desc="train", disable=rank != 0):
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
             out_ = forward(model, batch, device)
@@ -416,9 +420,10 @@ def train(cfg: TrainConfig) -> dict:
             with open(out / "val.jsonl", "a") as f:
                 jsonlog.append_row(f, {"step": step, **metrics})
         if rank == 0 and (step % cfg.save_every == 0 or step == cfg.num_steps):
-            save_checkpoint(ckpt_path, model, optimizer, step, cfg, tasks, cfg.text_encoder_path)
+            wall = wall_before + time.perf_counter() - t_start
+            save_checkpoint(ckpt_path, model, optimizer, step, cfg, tasks, cfg.text_encoder_path, wall)
             if step % cfg.save_every == 0:
-                save_checkpoint(out / f"step_{step}.pt", model, optimizer, step, cfg, tasks, cfg.text_encoder_path)
+                save_checkpoint(out / f"step_{step}.pt", model, optimizer, step, cfg, tasks, cfg.text_encoder_path, wall)
     if writer is not None:
         writer.close()
     result = {"checkpoint": str(ckpt_path), "step": step, "precision": "bf16" if bf16 else "fp32", "world_size": world}

@@ -1,0 +1,126 @@
+"""Success rate along a training run: evaluate its step_<N>.pt checkpoints with eval.mtmv, then plot.
+
+    .venv/bin/python scripts/training_curve.py --run runs/od --tasks open_drawer --episodes 25 \
+        --png docs/results/open_drawer.png [--every 300] [--collisions check] [--workers 2]
+
+Each checkpoint is evaluated once into RUN/eval/step_<N>-<collisions>/ (the evaluator resumes an
+interrupted one); the same test seeds for every checkpoint. The plot shows success per task against
+training steps and against training wall time, with the validation position error beside it
+(RUN/val.jsonl). RUN/curve.json holds the figures. Wall time comes from the checkpoints (``wall_s``) or,
+for older ones, from TensorBoard's clock with pauses over 10 minutes (resumes) left out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+def checkpoints(run: Path, every: int) -> list[tuple[int, Path]]:
+    found = sorted((int(m.group(1)), p) for p in run.glob("step_*.pt") if (m := re.fullmatch(r"step_(\d+)\.pt", p.name)))
+    return [(s, p) for s, p in found if s % every == 0]
+
+
+def tb_wall_clock(run: Path) -> dict[int, float]:
+    """step -> training seconds from TensorBoard's wall times, pauses over 10 minutes removed."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(run / "tb"))
+    acc.Reload()
+    if "loss/total" not in acc.Tags()["scalars"]:
+        return {}
+    events = sorted(acc.Scalars("loss/total"), key=lambda e: e.wall_time)
+    clock, total, prev = {}, 0.0, None
+    for e in events:
+        if prev is not None and e.wall_time - prev < 600:
+            total += e.wall_time - prev
+        prev = e.wall_time
+        clock[e.step] = total
+    return clock
+
+
+def evaluate(ckpt: Path, out: Path, args) -> dict:
+    report = out / "report.json"
+    if not report.exists():
+        cmd = [sys.executable, "-m", "eval.mtmv", "--ckpt", str(ckpt), "--tasks", args.tasks, "--episodes",
+               str(args.episodes), "--workers", str(args.workers), "--collisions", args.collisions, "--out", str(out)]
+        subprocess.run(cmd, check=True)
+    return json.loads(report.read_text())
+
+
+def plot(points: list[dict], val: list[dict], tasks: list[str], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    steps = [p["step"] for p in points]
+    hours = [p["wall_h"] for p in points]
+    for task in tasks:
+        rate = [100 * p["success"][task] for p in points]
+        lo = [100 * p["ci95"][task][0] for p in points]
+        hi = [100 * p["ci95"][task][1] for p in points]
+        for ax, x in ((axes[0], steps), (axes[1], hours)):
+            ax.plot(x, rate, marker="o", label=task)
+            ax.fill_between(x, lo, hi, alpha=0.15)
+    for ax, label in ((axes[0], "training step"), (axes[1], "training wall time (h)")):
+        ax.set_xlabel(label)
+        ax.set_ylabel("success (%), 95% CI")
+        ax.set_ylim(0, 100)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    if val:
+        axes[2].plot([v["step"] for v in val], [v["pos_cm_median"] for v in val], label="position error, median (cm)")
+        axes[2].plot([v["step"] for v in val], [v["rot_deg_median"] for v in val], label="rotation error, median (deg)")
+        axes[2].set_xlabel("training step")
+        axes[2].set_yscale("log")
+        axes[2].set_title("held-out keysteps", fontsize=9)
+        axes[2].legend(fontsize=8)
+        axes[2].grid(alpha=0.3)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--run", type=Path, required=True)
+    p.add_argument("--tasks", required=True, help="comma-separated tasks to evaluate")
+    p.add_argument("--episodes", type=int, default=25)
+    p.add_argument("--every", type=int, default=300, help="evaluate checkpoints whose step is a multiple of this")
+    p.add_argument("--collisions", choices=("check", "ignore"), default="check")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--png", type=Path, required=True)
+    args = p.parse_args()
+    tasks = args.tasks.split(",")
+    clock = tb_wall_clock(args.run)
+    points = []
+    for step, ckpt in checkpoints(args.run, args.every):
+        report = evaluate(ckpt, args.run / "eval" / f"step_{step}-{args.collisions}", args)
+        wall = torch.load(ckpt, map_location="cpu", weights_only=False).get("wall_s") or clock.get(step, np.nan)
+        per = report["per_task"]
+        points.append(dict(step=step, wall_h=wall / 3600, success={t: per[t]["success_rate"] for t in tasks},
+                           ci95={t: per[t]["ci95"] for t in tasks},
+                           failures={t: per[t]["failures_by_reason"] for t in tasks}))
+        print(json.dumps(points[-1]))
+    val_path = args.run / "val.jsonl"
+    val = [json.loads(line) for line in val_path.read_text().splitlines() if line.strip()] if val_path.exists() else []
+    (args.run / "curve.json").write_text(json.dumps(dict(points=points, val=val, episodes=args.episodes,
+                                                         collisions=args.collisions), indent=1))
+    plot(points, val, tasks, args.png, f"PolarNet {args.run.name}: {args.episodes} test episodes per task, "
+         f"--collisions {args.collisions}")
+    print(f"plot: {args.png}")
+
+
+if __name__ == "__main__":
+    main()
