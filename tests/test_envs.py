@@ -135,3 +135,10 @@ def test_back_projected_points_match_the_renderer(make_env):
         hit = frame.depth > 0
         assert hit.mean() > 0.5
         assert np.abs(world - frame.xyz)[hit].max() < 1.5e-3
+
+
+def test_several_scenes_per_env_are_refused():
+    import gymnasium as gym
+
+    with pytest.raises(ValueError, match="num_envs=1"):
+        gym.make(task_defs.env_id("open_drawer"), num_envs=2, obs_mode="state")

@@ -82,8 +82,7 @@ def test_blocked_straight_path_is_replanned_around():
         world = CollisionWorld(base.agent.robot, kin, _srdf(base), margin=0.01)
         assert not world.in_collision(start) and not world.in_collision(goal)
         assert not world.path_free(joint_line(start, goal))
-        path = rrt_connect(start, goal, lambda q: not world.in_collision(q),
-                           lambda: kin.random_configuration(rng, start), rng)
+        path = rrt_connect(start, goal, world.path_free, lambda: kin.random_configuration(rng, start))
         assert path is not None
         path = shortcut(path, world.path_free, rng)
         assert world.path_free(path)
@@ -91,6 +90,40 @@ def test_blocked_straight_path_is_replanned_around():
         np.testing.assert_allclose(path[-1], goal)
     finally:
         base.close()
+
+
+def _slab_world(resolution: float):
+    """A thin wall in joint space: 0.45 < q0 < 0.51 is blocked except where q1 > 1.2 (a gap)."""
+    def free(q):
+        return not (0.45 < q[0] < 0.51 and q[1] <= 1.2)
+
+    def path_free(path):
+        for a, b in zip(path[:-1], path[1:]):
+            n = max(1, int(np.ceil(np.max(np.abs(b[:7] - a[:7])) / resolution)))
+            if not all(free(a + t * (b - a)) for t in np.linspace(0.0, 1.0, n + 1)):
+                return False
+        return True
+    return free, path_free
+
+
+def test_rrt_connect_checks_edges_not_only_nodes():
+    """The wall (0.06 rad) is thinner than an RRT step (0.15 rad): checking only the new node lets the
+    tree hop over it. Every edge is checked at 0.05 rad, so the path goes round through the gap."""
+    _, path_free = _slab_world(0.05)
+    _, fine = _slab_world(0.002)
+    rng = np.random.default_rng(0)
+    start, goal = np.zeros(9), np.zeros(9)
+    goal[0] = 1.0
+
+    def sample():
+        q = np.zeros(9)
+        q[:2] = rng.uniform([-0.5, -0.5], [1.5, 2.0])
+        return q
+
+    path = rrt_connect(start, goal, path_free, sample)
+    assert path is not None and fine(path)
+    assert max(q[1] for q in path) > 1.2                               # it used the gap
+    assert not fine(joint_line(start, goal))
 
 
 def test_cartesian_line_stays_on_the_line(robot_env):

@@ -126,10 +126,13 @@ class ArmExecutor:
         if world is None or world.path_free(path):
             return path, "line"
         sample = lambda: self.kin.random_configuration(self.rng, start)  # noqa: E731
-        found = rrt_connect(start, goal, lambda q: not world.in_collision(q), sample, self.rng)
+        found = rrt_connect(start, goal, world.path_free, sample)
         if found is None:
             raise PlanningError("plan", "RRT-Connect found no collision-free path")
-        return shortcut(found, world.path_free, self.rng), "rrt"
+        path = shortcut(found, world.path_free, self.rng)
+        if not world.path_free(path):  # the path is validated as a whole before it runs
+            raise PlanningError("plan", "the planned path is not collision-free")
+        return path, "rrt"
 
     def step(self, arm_q: np.ndarray) -> None:
         action = np.concatenate([arm_q[:ARM_DOF], [gripper_action(self.gripper_target)]]).astype(np.float32)

@@ -13,7 +13,6 @@ import sapien
 
 from .kinematics import ARM_DOF, PandaKinematics
 
-Free = Callable[[np.ndarray], bool]        # configuration -> collision-free?
 PathFree = Callable[[np.ndarray], bool]    # (N, 9) polyline -> collision-free?
 
 
@@ -21,9 +20,11 @@ def joint_line(start: np.ndarray, goal: np.ndarray) -> np.ndarray:
     return np.stack([start, goal])
 
 
-def rrt_connect(start: np.ndarray, goal: np.ndarray, free: Free, sample: Callable[[], np.ndarray],
-                rng: np.random.Generator, step: float = 0.15, max_iterations: int = 3000) -> np.ndarray | None:
-    """Bidirectional RRT (Kuffner & LaValle 2000) in the 7-D arm space; None if it gives up."""
+def rrt_connect(start: np.ndarray, goal: np.ndarray, path_free: PathFree, sample: Callable[[], np.ndarray],
+                step: float = 0.15, max_iterations: int = 3000) -> np.ndarray | None:
+    """Bidirectional RRT (Kuffner & LaValle 2000) in the 7-D arm space; None if it gives up.
+    Every new edge (up to ``step`` rad long) must pass ``path_free`` (which densifies it), not only its
+    end node, so the tree never jumps through a thin obstacle. Randomness is all in ``sample``."""
     trees = [([start], [-1]), ([goal], [-1])]  # (nodes, parent indices)
 
     def nearest(tree, q):
@@ -36,7 +37,7 @@ def rrt_connect(start: np.ndarray, goal: np.ndarray, free: Free, sample: Callabl
         delta = target - q_near
         dist = np.linalg.norm(delta[:ARM_DOF])
         q_new = target if dist <= step else q_near + delta * (step / dist)
-        if not free(q_new):
+        if not path_free(np.stack([q_near, q_new])):
             return "trapped", i
         tree[0].append(q_new)
         tree[1].append(i)

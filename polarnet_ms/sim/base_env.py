@@ -124,6 +124,9 @@ class RLBenchEnv(BaseEnv):
         """``reconfiguration_freq=1`` rebuilds the physics scene at every reset (~0.2 s): PhysX keeps
         contact and sleep state across resets, so without it an episode depends (at 1e-5 m) on the
         episodes run before it in the same process."""
+        if int(kwargs.get("num_envs", 1)) != 1:
+            raise ValueError(f"{type(self).__name__} runs one scene per process (num_envs=1; got "
+                             f"{kwargs['num_envs']}): run several processes instead (demo_gen/eval --workers, Ray)")
         self.variation = 0
         self.task_pose = sapien.Pose()
         self.success_condition: Condition | None = None
