@@ -1,4 +1,4 @@
-"""Train PolarNet on keystep datasets (reference §3).
+"""Train PolarNet on keystep datasets (the official `polarnet/train_models.py` recipe).
 
     python -m polarnet_ms.train --datasets data/demos/close_jar [more task dirs] --out runs/x
     torchrun --nproc_per_node 4 -m polarnet_ms.train ...            (DDP, SyncBN)

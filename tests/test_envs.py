@@ -92,7 +92,7 @@ def test_push_buttons_variations_follow_rlbench_order():
     assert first[2] == "push the maroon button, then push the green button, then push the blue button"
     assert first[47] == "push the maroon button, then push the green button, then push the white button"
     assert first[49] == "push the maroon button, then push the blue button"
-    assert len(set(first)) == 19  # spec §3.1: 19 distinct first descriptions
+    assert len(set(first)) == 19  # RLBench's push_buttons: 19 distinct first descriptions
     assert task_defs.instructions("push_buttons", 5) == [
         "push the maroon button, then push the green button, then push the navy button",
         "press the maroon button, then press the green button, then press the navy button",

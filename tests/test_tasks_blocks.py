@@ -1,7 +1,6 @@
 """The block-moving tasks: slide_block_to_color_target, reach_and_drag, stack_blocks.
 
-Success semantics, scene colours and every variation's instructions against the spec (rlbench18_tasks
-§2.2, §2.9 + §3.3, §2.10 + §3.2). Determinism, idle success and expert success of every registered
+Success semantics, scene colours and every variation's instructions against RLBench's task files. Determinism, idle success and expert success of every registered
 task: test_envs.py, test_experts.py.
 """
 
@@ -18,7 +17,7 @@ from demo_gen.recorder import TrajectoryRecorder
 TASKS = {"slide_block_to_color_target": slide_block.SlideBlockToColorTarget,
          "reach_and_drag": reach_and_drag.ReachAndDrag,
          "stack_blocks": stack_blocks.StackBlocks}
-# spec §1.5, variation order
+# RLBench's colour list (rlbench/const.py), variation order
 COLOUR_NAMES = ["red", "maroon", "lime", "green", "blue", "navy", "yellow", "cyan", "magenta", "silver", "gray",
                 "orange", "olive", "purple", "teal", "azure", "violet", "rose", "black", "white"]
 
@@ -67,7 +66,7 @@ def test_slide_block_success_is_the_target_column(make_env):
 
 
 # ----- reach_and_drag ---------------------------------------------------------------------------------
-# spec §3.3: variation -> (target, d1, d2, d3)
+# RLBench's reach_and_drag: variation -> (target, d1, d2, d3)
 DISTRACTOR_TABLE = {
     0: ("red", "navy", "yellow", "cyan"), 1: ("maroon", "yellow", "cyan", "magenta"),
     2: ("lime", "cyan", "magenta", "silver"), 3: ("green", "magenta", "silver", "gray"),
@@ -114,7 +113,7 @@ def test_stack_blocks_instructions_verbatim():
     cls = stack_blocks.StackBlocks
     assert cls.variation_count == 60
     for v in range(60):
-        colour, count = COLOUR_NAMES[v // 3], 2 + v % 3  # spec §3.2
+        colour, count = COLOUR_NAMES[v // 3], 2 + v % 3  # RLBench's stack_blocks
         assert cls.instructions(v) == [
             f"stack {count} {colour} blocks",
             f"place {count} of the {colour} cubes on top of each other",

@@ -1,4 +1,4 @@
-"""The cup tasks: stack_cups and place_cups (spec §2.17, §2.18).
+"""The cup tasks: stack_cups and place_cups (RLBench's stack_cups.py, place_cups.py).
 
 Every variation's instructions against the spec, and the geometric facts the experts rely on:
 cups really nest, a mug's handle really hangs on a spoke. Determinism, idle success and expert
@@ -14,7 +14,7 @@ import task_defs.place_cups as place_cups
 import task_defs.stack_cups as stack_cups
 from polarnet_ms.sim.cups import CUP, MUG, MUG_TREE
 
-# spec §1.5, variation order
+# RLBench's colour list (rlbench/const.py), variation order
 COLOUR_NAMES = ["red", "maroon", "lime", "green", "blue", "navy", "yellow", "cyan", "magenta", "silver", "gray",
                 "orange", "olive", "purple", "teal", "azure", "violet", "rose", "black", "white"]
 SETTLE_S = 3.0

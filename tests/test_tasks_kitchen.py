@@ -1,4 +1,4 @@
-"""put_item_in_drawer, turn_tap, close_jar, meat_off_grill: instructions verbatim (spec §2.4-§2.7).
+"""put_item_in_drawer, turn_tap, close_jar, meat_off_grill: instructions verbatim (RLBench's task files).
 
 Determinism, idle success and expert success of every registered task: test_envs.py, test_experts.py."""
 
@@ -13,10 +13,10 @@ CLASSES = {cls.task_name: cls for cls in (task_defs.put_item_in_drawer.PutItemIn
                                           task_defs.close_jar.CloseJar, task_defs.meat_off_grill.MeatOffGrill)}
 TASKS = tuple(CLASSES)
 
-# spec §1.5, index order
+# RLBench's colour list (rlbench/const.py), index order
 COLOUR_NAMES = ["red", "maroon", "lime", "green", "blue", "navy", "yellow", "cyan", "magenta", "silver", "gray",
                 "orange", "olive", "purple", "teal", "azure", "violet", "rose", "black", "white"]
-# spec §2.4-§2.7: (options in variation order, description templates)
+# RLBench's task files: (options in variation order, description templates)
 SPEC = {
     "put_item_in_drawer": (["bottom", "middle", "top"],
                            ["put the item in the %s drawer", "put the block away in the %s drawer",

@@ -1,4 +1,4 @@
-"""light_bulb_in and put_money_in_safe: instructions verbatim (spec §2.8, §2.11), success rules
+"""light_bulb_in and put_money_in_safe: instructions verbatim (RLBench's light_bulb_in.py, put_money_in_safe.py), success rules
 checked with objects put in place by hand, and the geometry the experts rely on.
 
 Determinism, idle success and expert success of every registered task: test_envs.py, test_experts.py."""
@@ -14,7 +14,7 @@ from task_defs.put_money_in_safe import PutMoneyInSafe
 
 COLOUR_NAMES = ["red", "maroon", "lime", "green", "blue", "navy", "yellow", "cyan", "magenta", "silver", "gray",
                 "orange", "olive", "purple", "teal", "azure", "violet", "rose", "black", "white"]
-SPEC = {  # spec §2.8, §2.11: (options in variation order, description templates)
+SPEC = {  # RLBench's task files: (options in variation order, description templates)
     LightBulbIn: (COLOUR_NAMES,
                   ["screw in the %s light bulb", "screw the light bulb from the %s holder into the lamp",
                    "pick up the light bulb from the %s stand, lift it up to just above the lamp, then screw it down "

@@ -1,6 +1,6 @@
 """The shape tasks: place_shape_in_shape_sorter and insert_onto_square_peg.
 
-Instructions of every variation against the spec (rlbench18_tasks §2.14, §2.16), the geometry that
+Instructions of every variation against RLBench's task files, the geometry that
 lets the physical act succeed (each shape drops through its own hole and not through the others',
 the ring slides over a pillar only when square to it), colours and success semantics.
 Determinism, idle success and expert success of every registered task: test_envs.py, test_experts.py;
@@ -17,10 +17,10 @@ from polarnet_ms.sim.blocks import task_local
 from polarnet_ms.sim.shapes import PEG, RING, SORTER, SORTER_SHAPES, convex_pieces
 
 SORTER_ENV, PEG_ENV = sorter_task.PlaceShapeInShapeSorter, peg_task.InsertOntoSquarePeg
-# spec §1.5, variation order
+# RLBench's colour list (rlbench/const.py), variation order
 COLOUR_NAMES = ["red", "maroon", "lime", "green", "blue", "navy", "yellow", "cyan", "magenta", "silver", "gray",
                 "orange", "olive", "purple", "teal", "azure", "violet", "rose", "black", "white"]
-SHAPE_NAMES = ["cube", "cylinder", "triangular prism", "star", "moon"]   # spec §2.14
+SHAPE_NAMES = ["cube", "cylinder", "triangular prism", "star", "moon"]   # RLBench's place_shape_in_shape_sorter.py
 SETTLE = 200  # physics steps (2 s) for a dropped object to come to rest
 
 

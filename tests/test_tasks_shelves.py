@@ -1,4 +1,4 @@
-"""place_wine_at_rack_location, put_groceries_in_cupboard: instructions verbatim (spec §2.12-§2.13),
+"""place_wine_at_rack_location, put_groceries_in_cupboard: instructions verbatim (RLBench's task files),
 success semantics with objects placed by hand, and the geometry the experts rely on.
 
 Determinism, idle success and expert success of every registered task: test_envs.py, test_experts.py."""
@@ -14,7 +14,7 @@ from task_defs.put_groceries_in_cupboard import GROCERY_NAMES, PutGroceriesInCup
 
 CLASSES = {cls.task_name: cls for cls in (PlaceWineAtRackLocation, PutGroceriesInCupboard)}
 PANDA_OPENING = 0.08   # m between the finger pads, fully open
-# spec §2.12-§2.13: (options in variation order, description templates)
+# RLBench's task files: (options in variation order, description templates)
 SPEC = {
     "place_wine_at_rack_location": (["middle", "left", "right"],
                                     ["stack the wine bottle to the %s of the rack",

@@ -59,7 +59,7 @@ class Episode:
     def actions(self) -> np.ndarray:
         """(K-1, 8) float64 keystep targets: for keystep k, the TCP pose and open state at keystep k+1.
 
-        Row layout ``[x, y, z, qx, qy, qz, qw, open]``: the action contract of ARCHITECTURE.md.
+        Row layout ``[x, y, z, qx, qy, qz, qw, open]``: the action every agent hands the evaluator (docs/DATASET.md).
         """
         nxt = self.keysteps[1:]
         return np.array([[*k.tcp_pose, k.gripper_open] for k in nxt], dtype=np.float64)

@@ -1,4 +1,4 @@
-"""Action heads (reference §2.5).
+"""Action heads (PolarNet, CoRL 2023: heatmap + offset position, max-pooled rotation/open).
 
 Position: a heatmap over the N_0 input points plus per-point offsets, in the normalised frame, then
 un-normalised to world metres. Rotation and open state: from the max-pooled pre-decoder fused features.

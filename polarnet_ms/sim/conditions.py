@@ -1,4 +1,4 @@
-"""Success conditions with RLBench's semantics (spec §1.4), as small reusable objects.
+"""Success conditions with RLBench's semantics (`rlbench/backend/conditions.py`), as small reusable objects.
 
 A condition is built in a task's ``init_episode`` (so it can remember initial joint values) and
 called with no arguments; it returns whether it holds now. Stateful sets (ordered) keep their

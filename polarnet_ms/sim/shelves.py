@@ -161,7 +161,7 @@ class GroceryShape:
         return self.size[2] - min(0.02, self.size[2] / 2)
 
 
-# RLBench order (spec §2.13). Sizes are ours (RLBench's models are unavailable): YCB-like items
+# RLBench order (`rlbench/tasks/put_groceries_in_cupboard.py`). Sizes are ours (RLBench's models are unavailable): YCB-like items
 # scaled to the Panda's 8 cm opening.
 GROCERIES = {
     "crackers": GroceryShape("box", (0.12, 0.05, 0.14), (0.85, 0.27, 0.12), 0.20),

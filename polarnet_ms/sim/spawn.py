@@ -1,4 +1,4 @@
-"""RLBench's ``SpawnBoundary`` for in-task randomisation (spec §1.2).
+"""RLBench's ``SpawnBoundary`` for in-task randomisation (`rlbench/backend/spawn_boundary.py`).
 
 Objects are sampled on a rectangular boundary in the task frame: yaw uniform in a range; x, y
 uniform such that the object's rotated footprint lies inside; rejected if it overlaps an object
