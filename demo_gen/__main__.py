@@ -40,7 +40,7 @@ def main(argv=None) -> int:
 def generate(args) -> None:
     import task_defs
     from demo_gen.generate import GenerationError, TaskJob, run_task, summary_line
-    from polarnet_ms.parallel import make_executor
+    from polarnet_ms.parallel import WorkerPool
     from polarnet_ms.sim.render import check_renderer
 
     names = task_defs.select(args.task)
@@ -57,9 +57,9 @@ def generate(args) -> None:
                 raise GenerationError(f"--variation {variation} out of range for {name} (0..{count - 1})")
     check_renderer()
     jobs = [TaskJob(n, args.episodes, args.seed_start, variation, args.out / n) for n in names]
-    with make_executor(args.backend, args.workers, args.ray_address) as pool:
+    with WorkerPool(args.backend, args.workers, args.ray_address) as pool:
         for job in jobs:
-            summary = run_task(job, pool, args.workers)
+            summary = run_task(job, pool)
             print(summary_line(summary))
 
 

@@ -3,16 +3,17 @@
 Seeds are tried in order from ``seed_start``; the dataset is the first N successes, whatever the
 number of workers (only a contiguous prefix of seeds is ever attempted). Each finished demo is a
 part file written atomically; an attempts log records every seed tried, so an interrupted run
-resumes where it stopped. At the end the parts are merged into ``trajectory.h5/.json`` and
-``summary.json`` is written.
+resumes where it stopped. A seed whose worker process dies twice (a simulator crash, an
+out-of-memory kill) is a failed attempt with reason ``worker_crashed``. At the end the parts are
+merged into ``trajectory.h5/.json`` and ``summary.json`` is written.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import time
 from collections import Counter
-from concurrent.futures import FIRST_COMPLETED, Executor, wait
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,10 +21,9 @@ from tqdm import tqdm
 
 from polarnet_ms.data.dataset import SCHEMA, TRAJECTORY, merge_parts
 from polarnet_ms.jsonlog import append_row, read_rows, write_json
+from polarnet_ms.parallel import WORKER_CRASHED, WorkerPool
 from polarnet_ms.provenance import provenance
 
-ENV_KWARGS = dict(obs_mode="state", control_mode="pd_joint_pos", sim_backend="physx_cpu",
-                  robot_uids="panda_lowpoly", reward_mode="sparse")
 MAX_ATTEMPT_FACTOR = 3     # give up on a task after 3 N + 20 attempts
 
 
@@ -52,7 +52,7 @@ def env_info(task: str) -> dict:
     import task_defs
     from polarnet_ms.sim.base_env import MAX_EPISODE_STEPS
 
-    return dict(env_id=task_defs.env_id(task, importable=True), env_kwargs=dict(ENV_KWARGS),
+    return dict(env_id=task_defs.env_id(task, importable=True), env_kwargs=dict(task_defs.ENV_KWARGS),
                 max_episode_steps=MAX_EPISODE_STEPS)
 
 
@@ -62,11 +62,10 @@ _ENVS: dict = {}
 
 def _recording_env(task: str):
     if task not in _ENVS:
-        import gymnasium as gym
         import task_defs
         from demo_gen.recorder import TrajectoryRecorder
 
-        _ENVS[task] = TrajectoryRecorder(gym.make(task_defs.env_id(task), **ENV_KWARGS))
+        _ENVS[task] = TrajectoryRecorder(task_defs.make(task))
     return _ENVS[task]
 
 
@@ -78,11 +77,16 @@ def generate_one(task: str, seed: int, variation: int | None, parts_dir: str) ->
     try:
         result = run_demo(_recording_env(task), task, seed, variation)
     except Exception as exc:  # noqa: BLE001 - a crash in one episode is recorded, not fatal
-        return dict(seed=seed, variation=variation, success=False, reason=f"error:{type(exc).__name__}: {exc}")
+        return failed_attempt(seed, variation, f"error:{type(exc).__name__}: {exc}")
     if result.success:
         write_part(Path(parts_dir) / f"seed_{seed:07d}.h5", result.record, env_info(task))
     stats = {k: v for k, v in result.stats.items() if k != "planners"}
     return dict(seed=seed, variation=result.variation, success=result.success, reason=result.reason, stats=stats)
+
+
+def failed_attempt(seed: int, variation: int | None, reason: str) -> dict:
+    """The attempts-log row of a seed that ended without a demo's result (an exception, a dead worker)."""
+    return dict(seed=seed, variation=variation, success=False, reason=reason)
 
 
 # ----- orchestration --------------------------------------------------------------------------------
@@ -136,43 +140,40 @@ def _summary(job: TaskJob, rows: list[dict], kept: int, wall_s: float, workers: 
     )
 
 
-def run_task(job: TaskJob, pool: Executor, workers: int) -> dict:
+def run_task(job: TaskJob, pool: WorkerPool) -> dict:
     rows, kept = _prepare(job)
     log = (job.parts_dir / "attempts.jsonl").open("a")
     attempted = {r["seed"] for r in rows}
+    untried = (seed for seed in itertools.count(job.seed_start) if seed not in attempted)
     successes = sum(r["success"] for r in rows)
     limit = MAX_ATTEMPT_FACTOR * job.episodes + 20
-    seed = job.seed_start
-    in_flight: dict = {}
+
+    def next_args(in_flight: int) -> tuple | None:
+        """The next untried seed's arguments; None once the seeds in flight could complete the N demos
+        (so only a contiguous prefix of seeds is ever tried) or would reach the attempt limit."""
+        if successes + in_flight >= job.episodes or len(rows) + in_flight >= limit:
+            return None
+        return job.task, next(untried), job.variation, str(job.parts_dir)
+
     start = time.perf_counter()
     bar = tqdm(total=job.episodes, initial=min(successes, job.episodes), desc=job.task, unit="demo", dynamic_ncols=True)
     try:
-        while True:
-            while successes + len(in_flight) < job.episodes and len(in_flight) < 2 * workers and len(rows) + len(in_flight) < limit:
-                while seed in attempted:
-                    seed += 1
-                future = pool.submit(generate_one, job.task, seed, job.variation, str(job.parts_dir))
-                in_flight[future] = seed
-                attempted.add(seed)
-            if not in_flight:
-                break
-            done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
-            for future in done:
-                in_flight.pop(future)
-                row = future.result()
-                rows.append(row)
-                append_row(log, row)
-                if row["success"]:
-                    successes += 1
-                    bar.update(1)
-                bar.set_postfix(success_rate=f"{successes / len(rows):.0%}")
+        for (_, seed, variation, _), row in pool.run(generate_one, next_args):
+            if row is WORKER_CRASHED:
+                row = failed_attempt(seed, variation, WORKER_CRASHED)
+            rows.append(row)
+            append_row(log, row)
+            if row["success"]:
+                successes += 1
+                bar.update(1)
+            bar.set_postfix(success_rate=f"{successes / len(rows):.0%}")
     finally:
         bar.close()
         log.close()
     parts = sorted(job.parts_dir.glob("seed_*.h5"))
     extra = dict(task=job.task, settings=job.settings())
     total = merge_parts(job.task_dir, parts, env_info(job.task), extra) if parts else len(kept)
-    summary = _summary(job, rows, total, time.perf_counter() - start, workers)
+    summary = _summary(job, rows, total, time.perf_counter() - start, pool.workers)
     write_json(job.task_dir / "summary.json", summary)
     return summary
 

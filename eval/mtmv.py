@@ -7,8 +7,9 @@ with its per-waypoint straight-line/collision flags, as demo_gen runs it) or ``n
 branch; ``--collisions ignore`` is PolarNet's published protocol. Each task runs ``--episodes`` episodes with
 seeds ``--seed + i``; each episode's variation is drawn from its seed over all variations. Test seeds
 start at 1,000,000 by default, disjoint from demo_gen's (0 upward, a few hundred per task).
-Results are appended to OUT/results.jsonl as episodes finish (an interrupted run resumes); the report
-is OUT/report.json, report.md and report.png.
+Results are appended to OUT/results.jsonl as episodes finish (an interrupted run resumes); an episode
+whose worker process dies twice (a simulator crash, an out-of-memory kill) is a failure with reason
+``worker_crashed``. The report is OUT/report.json, report.md and report.png.
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ import json
 import os
 import sys
 import time
-from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import asdict
 from pathlib import Path
 
@@ -37,12 +37,9 @@ _CACHE: dict = {}
 def _env(task: str, video: bool):
     key = ("env", task, video)
     if key not in _CACHE:
-        import gymnasium as gym
-
         import task_defs
-        from demo_gen.generate import ENV_KWARGS
 
-        env = gym.make(task_defs.env_id(task), **ENV_KWARGS)
+        env = task_defs.make(task)
         if video:
             from eval.video import FrameRecorder
 
@@ -76,10 +73,16 @@ def evaluate_one(spec: str, task: str, index: int, seed: int, cfg: dict, cameras
         if video_dir is not None:
             env.write(Path(video_dir) / f"{task}_{index:03d}.mp4")
     except Exception as exc:  # noqa: BLE001 - one crashing episode is a recorded failure, not a dead run
-        row = dict(task=task, seed=seed, variation=None, success=False, reason=f"error:{type(exc).__name__}: {exc}",
-                   keysteps=0, collision_retries=0, move_retries=0, linear_fallbacks=0, wall_s=0.0,
-                   time_s=dict(policy=0.0, planning=0.0, simulation=0.0, rendering=0.0))
+        return failed_row(task, index, seed, f"error:{type(exc).__name__}: {exc}")
     return dict(row, index=index)
+
+
+def failed_row(task: str, index: int, seed: int, reason: str) -> dict:
+    """The result row of an episode that ended without an outcome (an exception, a dead worker): a failure
+    with ``reason``, nothing measured, the keys of every other row."""
+    return dict(task=task, seed=seed, variation=None, instruction=None, success=False, reason=reason, keysteps=0,
+                collision_retries=0, move_retries=0, linear_fallbacks=0, wall_s=0.0,
+                time_s=dict(policy=0.0, planning=0.0, simulation=0.0, rendering=0.0), index=index)
 
 
 # ----- orchestration --------------------------------------------------------------------------------
@@ -147,7 +150,7 @@ def run(args) -> dict:
     from eval.harness import EpisodeConfig
     from eval.report import markdown, write_report
     from polarnet_ms.jsonlog import append_row, read_rows, write_json
-    from polarnet_ms.parallel import make_executor
+    from polarnet_ms.parallel import WORKER_CRASHED, WorkerPool
     from polarnet_ms.provenance import provenance
 
     tasks, cameras, out = _validate(args)
@@ -174,23 +177,16 @@ def run(args) -> dict:
     start = time.perf_counter()
     bar = tqdm(total=len(tasks) * args.episodes, initial=len(tasks) * args.episodes - len(pending), unit="episode",
                desc="eval", dynamic_ncols=True)
-    with make_executor(args.backend, args.workers, args.ray_address) as pool, results.open("a") as log:
-        queue = list(pending)
-        in_flight = {}
-        while queue or in_flight:
-            while queue and len(in_flight) < 2 * args.workers:
-                task, index = queue.pop(0)
-                in_flight[pool.submit(evaluate_one, args.ckpt, task, index, args.seed + index, cfg, cameras,
-                                      video_dir, threads)] = (task, index)
-            finished, _ = wait(in_flight, return_when=FIRST_COMPLETED)
-            for future in finished:
-                in_flight.pop(future)
-                row = future.result()
-                rows.append(row)
-                append_row(log, row)
-                bar.update(1)
-                mine = [r for r in rows if r["task"] == row["task"]]
-                bar.set_postfix(task=row["task"], success=f"{sum(r['success'] for r in mine)}/{len(mine)}")
+    jobs = ((args.ckpt, task, index, args.seed + index, cfg, cameras, video_dir, threads) for task, index in pending)
+    with WorkerPool(args.backend, args.workers, args.ray_address) as pool, results.open("a") as log:
+        for (_, task, index, seed, *_), row in pool.run(evaluate_one, lambda _: next(jobs, None)):
+            if row is WORKER_CRASHED:
+                row = failed_row(task, index, seed, WORKER_CRASHED)
+            rows.append(row)
+            append_row(log, row)
+            bar.update(1)
+            mine = [r for r in rows if r["task"] == row["task"]]
+            bar.set_postfix(task=row["task"], success=f"{sum(r['success'] for r in mine)}/{len(mine)}")
     bar.close()
     order = {t: k for k, t in enumerate(tasks)}
     rows = sorted((r for r in rows if r["task"] in order and r["index"] < args.episodes),

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from polarnet_ms.atomic import atomic_path
 from polarnet_ms.jsonlog import write_json, write_text
 
 
@@ -74,10 +75,9 @@ def bar_chart(report: dict, path: Path, title: str) -> None:
     ax.legend(loc="lower right", fontsize=8)
     plt.setp(ax.get_xticklabels(), rotation=30, ha="right", fontsize=8)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=120)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
     plt.close(fig)
-    tmp.replace(path)
 
 
 def write_report(out: Path, rows: list[dict], tasks: list[str], meta: dict) -> dict:

@@ -7,6 +7,8 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from polarnet_ms.atomic import atomic_path
+
 
 class FrameRecorder(gym.Wrapper):
     def __init__(self, env, camera: str = "front", every: int = 2):
@@ -34,9 +36,9 @@ class FrameRecorder(gym.Wrapper):
         return out
 
     def write(self, path: Path, fps: int = 10) -> None:
-        import imageio.v2 as imageio
+        import imageio.v3 as iio
 
         frames = [np.kron(f, np.ones((2, 2, 1), dtype=np.uint8)) for f in self.frames]  # 256 x 256
-        tmp = path.with_name(f".{path.name}.tmp.mp4")
-        imageio.mimwrite(tmp, frames, fps=fps, macro_block_size=16)
-        tmp.replace(path)
+        with atomic_path(path) as tmp:  # ffmpeg is told the container: the temporary name ends in .tmp
+            iio.imwrite(tmp, frames, extension=".mp4", plugin="FFMPEG", fps=fps, macro_block_size=16,
+                        output_params=["-f", "mp4"])

@@ -5,16 +5,17 @@ Two kinds, one schema:
   step, every config, package versions — what ``--resume`` needs;
 - an exported checkpoint (``python -m polarnet_ms.export``): the model weights only, in half
   precision, with the configs and provenance a policy needs (``"weights_only": True``).
-Writes are atomic (a per-process temporary name, then rename), so an interrupted save keeps the old file
-and ranks of a distributed run never write into each other's temporary files.
+Writes are atomic (:func:`polarnet_ms.atomic.atomic_path`: a per-process temporary name, then rename), so an
+interrupted save keeps the old file and ranks of a distributed run never write into each other's temporary files.
 """
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import torch
+
+from .atomic import atomic_path
 
 CHECKPOINT_SCHEMA = 1
 
@@ -24,10 +25,9 @@ class CheckpointError(Exception):
 
 
 def atomic_save(obj, path: Path) -> None:
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    """``torch.save(obj, path)``, atomically."""
+    with atomic_path(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def load_checkpoint(path: str | Path) -> dict:

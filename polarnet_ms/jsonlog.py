@@ -6,6 +6,8 @@ import json
 import os
 from pathlib import Path
 
+from .atomic import atomic_path
+
 
 def append_row(handle, row: dict) -> None:
     """Write one row and make it durable before returning (a resumed run trusts what it finds)."""
@@ -27,18 +29,14 @@ def read_rows(path: Path) -> list[dict]:
         except json.JSONDecodeError:
             break
     if len(rows) != len(lines):
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text("".join(json.dumps(r) + "\n" for r in rows))
-        os.replace(tmp, path)
+        write_text(path, "".join(json.dumps(r) + "\n" for r in rows))
     return rows
 
 
 def write_text(path: Path, text: str) -> None:
-    """Write a file atomically (temporary file + rename): readers see the old or the new one."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    """Write a file atomically (:func:`~polarnet_ms.atomic.atomic_path`): readers see the old or the new one."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
 
 
 def write_json(path: Path, data) -> None:

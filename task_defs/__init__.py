@@ -2,7 +2,8 @@
 
 ``TASKS`` maps RLBench task names to env ids; importing this package registers the envs (and
 configures the renderer). ``python -m mani_skill.trajectory.replay_trajectory`` finds them through
-the env id ``task_defs:<EnvId>`` stored in datasets.
+the env id ``task_defs:<EnvId>`` stored in datasets. :func:`make` builds a task's env with the
+settings demos and evaluation use (:data:`ENV_KWARGS`).
 """
 
 from __future__ import annotations
@@ -49,6 +50,9 @@ _CLASSES = {cls.task_name: cls for cls in (
     InsertOntoSquarePeg,
 )}
 TASKS: dict[str, str] = {name: cls.env_id for name, cls in _CLASSES.items()}
+# The env settings demos are recorded and policies evaluated with (stored with each dataset).
+ENV_KWARGS = dict(obs_mode="state", control_mode="pd_joint_pos", sim_backend="physx_cpu",
+                  robot_uids="panda_lowpoly", reward_mode="sparse")
 
 
 class UnknownTaskError(KeyError):
@@ -85,3 +89,10 @@ def env_id(name: str, importable: bool = False) -> str:
     """The gymnasium id; with ``importable`` the ``module:id`` form that imports this package first."""
     task_class(name)
     return f"task_defs:{TASKS[name]}" if importable else TASKS[name]
+
+
+def make(task: str, **overrides):
+    """``gym.make`` of ``task``'s env with :data:`ENV_KWARGS`, any of them replaced by ``overrides``."""
+    import gymnasium as gym
+
+    return gym.make(env_id(task), **ENV_KWARGS | overrides)

@@ -30,13 +30,14 @@ so that the pinch converges. The ring's inner size is not in the spec; ours leav
 import numpy as np
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import nearest_equivalent, raised, sensor_box, task_local, yaw_of
+from polarnet_ms.sim.blocks import sensor_box
 from polarnet_ms.sim.builders import set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn
+from polarnet_ms.sim.poses import nearest_equivalent, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.shapes import PEG, RING, build_peg_base, build_square_ring, carry_held, carry_wrist_yaw
 from polarnet_ms.sim.spawn import SpawnBoundary
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint, yaw_pose
+from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 BASE_Y = -0.075
 BOUNDARY_CENTRE, BOUNDARY_HALF = (0.0, 0.10), (0.20, 0.10)

@@ -39,13 +39,14 @@ import numpy as np
 import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import sensor_box, task_local, yaw_of
+from polarnet_ms.sim.blocks import sensor_box
 from polarnet_ms.sim.builders import set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped
-from polarnet_ms.sim.lamp_and_safe import BULB, HOLDER, LAMP, build_bulb, build_holder, build_lamp, symmetric_wrist_yaw
+from polarnet_ms.sim.lamp_and_safe import BULB, HOLDER, LAMP, build_bulb, build_holder, build_lamp
+from polarnet_ms.sim.poses import task_local, wrist_centred_yaw, yaw_of, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint, yaw_pose
+from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 LAMP_XY = (0.033, 0.002)
 BOUNDARY_CENTRE, BOUNDARY_HALF = (0.0, 0.255), (0.1665, 0.149)
@@ -106,7 +107,7 @@ class LightBulbIn(RLBenchEnv):
         bulb = self.target.pose.sp
         lamp = task_local(self.task_pose, (*LAMP_XY, 0.0)).p
         # Fingers close across a pair of the glass band's faces (normals midway between its vertices).
-        yaw = symmetric_wrist_yaw(yaw_of(bulb) + BULB.face_period / 2, BULB.face_period, lamp, TWIST)
+        yaw = wrist_centred_yaw(yaw_of(bulb) + BULB.face_period / 2, lamp, TWIST, period=BULB.face_period)
         down = (yaw_pose([0, 0, 0], yaw) * TOP_DOWN).q
         screwed = (yaw_pose([0, 0, 0], yaw + TWIST) * TOP_DOWN).q
         glass = bulb.p + BULB.glass_centre * up

@@ -23,8 +23,9 @@ import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
-from polarnet_ms.sim.kitchen import GRILL, MEATS, build_grill, build_meat, wrist_centred_yaw
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint, yaw_pose
+from polarnet_ms.sim.kitchen import GRILL, MEATS, build_grill, build_meat
+from polarnet_ms.sim.poses import wrist_centred_yaw, yaw_pose
+from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 OPTIONS = ("chicken", "steak")
 MEAT_Y = {"chicken": 0.08, "steak": -0.07}      # on the grate, task frame

@@ -41,12 +41,11 @@ import numpy as np
 import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import raised, task_local, yaw_of
 from polarnet_ms.sim.conditions import AnyOf, ConditionSet, DetectedIn, NothingGrasped, Volume
 from polarnet_ms.sim.cups import MUG, MUG_TREE, build_mug, build_mug_tree
-from polarnet_ms.sim.kitchen import wrist_centred_yaw
+from polarnet_ms.sim.poses import about_y, pose_in_hand, raised, task_local, wrist_centred_yaw, yaw_of, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint, yaw_pose
+from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 TREE_AT, TREE_YAW = (0.03, -0.149), np.deg2rad(49.0)
 BOUNDARY = ((-0.025, 0.22), (0.238, 0.157))          # (centre, half size), task frame
@@ -124,16 +123,11 @@ class PlaceCups(RLBenchEnv):
             mug.set_linear_velocity(np.zeros(3))
             mug.set_angular_velocity(np.zeros(3))
         tree = self._tree_pose()
-        along_spoke = sapien.Pose(q=[np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])   # cylinder z -> spoke x
+        along_spoke = about_y(np.pi / 2)   # cylinder z -> spoke x
         detectors = [Volume(tree * MUG_TREE.spoke_pose(s) * along_spoke, radius=DETECTOR_RADIUS,
                             half_height=MUG_TREE.spoke_length / 2) for s in range(3)]
         hung = [AnyOf([DetectedIn(mug, d) for d in detectors]) for mug in self.mugs[: self.count]]
         return ConditionSet([NothingGrasped(self.agent, self.graspable()), *hung])
-
-    def _mug_in_hand(self, mug, grasp: sapien.Pose) -> sapien.Pose:
-        """``mug``'s pose in the TCP frame: measured while held, else as ``grasp`` would hold it."""
-        held = bool(self.agent.is_grasping(mug)[0])
-        return (self.agent.tcp.pose.sp if held else grasp).inv() * mug.pose.sp
 
     def expert(self):
         for k, mug in enumerate(self.mugs[: self.count]):
@@ -150,9 +144,9 @@ class PlaceCups(RLBenchEnv):
             out = (self._tree_pose() * sapien.Pose(p=MUG_TREE.spoke_direction(k))).p - self._tree_pose().p
             for name, distance, ignore in (("approach_spoke", APPROACH, False), ("closer", CLOSER, True),
                                            ("slide_on", 0.0, True)):
-                target = sapien.Pose(hang.p + distance * out, hang.q) * self._mug_in_hand(mug, grasp).inv()
+                target = sapien.Pose(hang.p + distance * out, hang.q) * pose_in_hand(self.agent, mug, grasp).inv()
                 yield Waypoint(target, ignore_collisions=ignore, name=name)
-            lowered = self.hang_pose(k, lowered=DROP) * self._mug_in_hand(mug, grasp).inv()
+            lowered = self.hang_pose(k, lowered=DROP) * pose_in_hand(self.agent, mug, grasp).inv()
             yield Waypoint(lowered, gripper=1.0, ignore_collisions=True, name="release")
         # Not in RLBench: the last hung mug swings against the open fingers unless the hand leaves.
         yield Waypoint(raised(lowered, RETREAT), ignore_collisions=True, name="retreat")

@@ -40,12 +40,13 @@ star's and moon's thickness are our choices.
 import numpy as np
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import nearest_equivalent, raised, sensor_box, task_local, yaw_of
+from polarnet_ms.sim.blocks import sensor_box
 from polarnet_ms.sim.conditions import DetectedIn
+from polarnet_ms.sim.poses import nearest_equivalent, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.shapes import (SORTER, SORTER_SHAPES, build_shape_sorter, build_sorter_shape, carry_held,
                                     carry_wrist_yaw, offset_polygon, placed)
 from polarnet_ms.sim.spawn import SpawnBoundary
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint, yaw_pose
+from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 OPTIONS = ("cube", "cylinder", "triangular prism", "star", "moon")
 SORTER_AT = np.array([0.0, -0.15])

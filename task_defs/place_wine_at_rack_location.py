@@ -33,11 +33,10 @@ our design at RLBench's slot positions and plate sizes (its visual meshes are no
 
 import numpy as np
 import sapien
-from scipy.spatial.transform import Rotation
 
 from polarnet_ms.sim.base_env import ROBOT_BASE, RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import task_local
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
+from polarnet_ms.sim.poses import about_x, grasping, pose_from_matrix, task_local
 from polarnet_ms.sim.shelves import BOTTLE, RACK, build_wine_bottle, build_wine_rack
 from polarnet_ms.sim.waypoints import Waypoint
 
@@ -47,15 +46,14 @@ GRASP_Z, APPROACH, LIFT = 0.222, 0.07, 0.025     # neck grasp height; approach d
 SLOT_TCP_Z, SLOT_FRONT_Y, SLOT_IN_Y = 0.174, -0.08, 0.15
 SLOPE = np.deg2rad(5.0)                          # the carried bottle's slope down towards its bottom
 SENSOR_Y, SENSOR_RADIUS, SENSOR_HALF_LENGTH = 0.275, 0.02, 0.10
-ALONG_TASK_Y = sapien.Pose(q=[np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0])   # cylinder axis z -> y
+ALONG_TASK_Y = about_x(np.pi / 2)   # cylinder axis z -> y
 
 
 def hand_along(approach, bottom) -> sapien.Pose:
     """TCP rotation with its approach (tool z) along ``approach`` and the bottle's axis, towards
     its bottom, along tool x (the fingers then close along tool y)."""
     z, x = np.asarray(approach, dtype=np.float64), np.asarray(bottom, dtype=np.float64)
-    qx, qy, qz, qw = Rotation.from_matrix(np.column_stack([x, np.cross(z, x), z])).as_quat()
-    return sapien.Pose(q=[qw, qx, qy, qz])
+    return pose_from_matrix(np.column_stack([x, np.cross(z, x), z]))
 
 
 # In the task frame: approach down, tipped SLOPE towards -y, the bottle's bottom towards +y sloping down.
@@ -121,7 +119,7 @@ class PlaceWineAtRackLocation(RLBenchEnv):
         """Task-frame TCP height for the slide that keeps the bottle's bottom at its planned height
         (SLOPE below the TCP) however far it has sagged in the grip since the grasp; the planned
         height while it is not held (the reset's reachability check)."""
-        if not bool(self.agent.is_grasping(self.bottle)[0]):
+        if not grasping(self.agent, self.bottle):
             return SLOT_TCP_Z
         tcp, bottom = (self.task_pose.inv() * pose for pose in (self.agent.tcp.pose.sp, self.bottle.pose.sp))
         return max(SLOT_TCP_Z, SLOT_TCP_Z - GRASP_Z * np.sin(SLOPE) + tcp.p[2] - bottom.p[2])

@@ -25,9 +25,9 @@ from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.builders import Button, build_button, set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, JointMoved
-from polarnet_ms.sim.kitchen import wrist_centred_yaw
+from polarnet_ms.sim.poses import task_local, wrist_centred_yaw, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary
-from polarnet_ms.sim.waypoints import FINGERTIP_BEYOND_TCP, TOP_DOWN, Waypoint, yaw_pose
+from polarnet_ms.sim.waypoints import FINGERTIP_BEYOND_TCP, TOP_DOWN, Waypoint
 
 BUTTON_COLORS = [c for c in COLORS if c[0] not in ("red", "lime")]
 PERMUTATIONS = list(itertools.permutations(range(len(BUTTON_COLORS)), 3))
@@ -63,8 +63,7 @@ class PushButtons(RLBenchEnv):
         boundary = SpawnBoundary(centre=(0.0, 0.0), half_size=(0.258, 0.339))
         for button, colour in zip(self.buttons, colours):
             xy, yaw = boundary.sample(rng, (0.05, 0.05), min_distance=0.1)
-            local = sapien.Pose(p=[xy[0], xy[1], 0.0], q=[np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
-            button.articulation.set_root_pose(self.task_pose * local)
+            button.articulation.set_root_pose(task_local(self.task_pose, (xy[0], xy[1], 0.0), yaw))
             button.articulation.set_qpos(np.array([Button.REST]))
             set_color(button.base, BUTTON_COLORS[colour][1])
         self.n_targets = len(chosen)

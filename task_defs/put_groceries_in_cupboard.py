@@ -43,12 +43,12 @@ import numpy as np
 import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import sensor_box, task_local, yaw_of
+from polarnet_ms.sim.blocks import sensor_box
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped
-from polarnet_ms.sim.kitchen import wrist_centred_yaw
+from polarnet_ms.sim.poses import task_local, wrist_centred_yaw, yaw_of, yaw_pose
 from polarnet_ms.sim.shelves import CUPBOARD, GROCERIES, build_cupboard, build_grocery
 from polarnet_ms.sim.spawn import BoundaryError, SpawnBoundary
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint, yaw_pose
+from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 GROCERY_NAMES = tuple(GROCERIES)
 SPAWN_CENTRE, SPAWN_HALF = (-0.145, 0.0), (0.115, 0.36)

@@ -34,10 +34,11 @@ import numpy as np
 import sapien
 
 from polarnet_ms.sim.base_env import ROBOT_BASE, RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import build_gripped_bar, task_local
+from polarnet_ms.sim.blocks import build_gripped_bar
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
 from polarnet_ms.sim.lamp_and_safe import (MONEY_FRICTION, MONEY_MASS, MONEY_RGB, MONEY_SIZE, MONEY_SOLVER_ITERATIONS,
                                            SAFE, build_safe, pitched_grasp)
+from polarnet_ms.sim.poses import about_z, task_local, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary
 from polarnet_ms.sim.waypoints import Waypoint
 
@@ -93,8 +94,7 @@ class PutMoneyInSafe(RLBenchEnv):
         self.safe.set_pose(safe)
         xy, yaw = SpawnBoundary(centre=(0.0, 0.0), half_size=TOP_BOUNDARY_HALF).sample(
             rng, (MONEY_SIZE[0] / 2, MONEY_SIZE[1] / 2), yaw_range=(0.0, np.pi / 2))
-        self.money.set_pose(safe * sapien.Pose(p=[xy[0], xy[1], SAFE.height + MONEY_SIZE[2] / 2],
-                                               q=[np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]))
+        self.money.set_pose(safe * yaw_pose([xy[0], xy[1], SAFE.height + MONEY_SIZE[2] / 2], yaw))
         self.money.set_linear_velocity(np.zeros(3))
         self.money.set_angular_velocity(np.zeros(3))
         detector = Volume(safe * sapien.Pose(p=[SAFE.interior_centre_x, 0.0, SAFE.shelf_tops[variation]
@@ -118,8 +118,7 @@ class PutMoneyInSafe(RLBenchEnv):
         radial = (safe * sapien.Pose(p=[SAFE.interior_centre_x, 0.0, 0.0])).p[:2] - np.asarray(ROBOT_BASE[:2])
         off = np.arctan2(radial[0] * inward[1] - radial[1] * inward[0], radial @ inward[:2])
         skew = float(np.clip((OFF_RADIAL if off >= 0 else -OFF_RADIAL) - off, -MAX_SKEW, MAX_SKEW))
-        heading = (sapien.Pose(q=[np.cos(skew / 2), 0, 0, np.sin(skew / 2)]).to_transformation_matrix()[:3, :3]
-                   @ inward)
+        heading = about_z(skew).to_transformation_matrix()[:3, :3] @ inward
         half_depth = MONEY_SIZE[0] / 2 * np.cos(skew) + MONEY_SIZE[1] / 2 * abs(np.sin(skew))   # along the safe's x
         centre = safe * sapien.Pose(p=[SAFE.front_x + DROP_INSIDE + half_depth, HAND_CLEARING * np.sin(skew),
                                        SAFE.shelf_tops[self.variation] + MONEY_SIZE[2] / 2 + DROP_GAP])

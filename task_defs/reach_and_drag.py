@@ -34,13 +34,13 @@ TCP), not at RLBench's tip.
 
 import numpy as np
 import sapien
-from scipy.spatial.transform import Rotation
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import build_cube, build_gripped_bar, build_square, sensor_box, task_local
+from polarnet_ms.sim.blocks import build_cube, build_gripped_bar, build_square, sensor_box
 from polarnet_ms.sim.builders import set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import DetectedIn
+from polarnet_ms.sim.poses import about_y, grasping, pose_from_matrix, pose_in_hand, task_local
 from polarnet_ms.sim.waypoints import Waypoint
 
 CUBE_EDGE, CUBE_MASS, CUBE_RGB = 0.08, 0.512, (0.85, 0.85, 1.0)
@@ -73,11 +73,6 @@ def hand_rotation_between(local, world) -> np.ndarray:
     return frame(*world) @ frame(*local).T
 
 
-def pose_from(p, rotation: np.ndarray) -> sapien.Pose:
-    x, y, z, w = Rotation.from_matrix(rotation).as_quat()
-    return sapien.Pose(p=np.asarray(p, dtype=np.float64), q=[w, x, y, z])
-
-
 @register_task("ReachAndDrag-v1")
 class ReachAndDrag(RLBenchEnv):
     task_name = "reach_and_drag"
@@ -105,7 +100,7 @@ class ReachAndDrag(RLBenchEnv):
     def init_episode(self, variation, rng):
         self.cube.set_pose(task_local(self.task_pose, (*CUBE_XY, CUBE_EDGE / 2), CUBE_YAW))
         # Stick local x runs along its length; yaw to the heading, then pitch the +x end down.
-        tilt = sapien.Pose(q=[np.cos(STICK_TILT / 2), 0.0, np.sin(STICK_TILT / 2), 0.0])
+        tilt = about_y(STICK_TILT)
         self.stick.set_pose(task_local(self.task_pose, STICK_CENTRE, STICK_HEADING) * tilt)
         colours = [variation] + [(variation + k) % len(COLORS) for k in DISTRACTOR_OFFSETS]
         for square, xy, colour in zip(self.squares, SQUARES, colours):
@@ -121,8 +116,8 @@ class ReachAndDrag(RLBenchEnv):
         """The stick's axis in the TCP frame: (point nearest the TCP (3,), unit direction to the far
         end (3,), distance from that point to the far end). Measured while the stick is held;
         otherwise (the reset's reachability check) as the planned ``grasp`` would hold it."""
-        held = bool(self.agent.is_grasping(self.stick)[0])
-        rel = (self.agent.tcp.pose.sp if held else grasp).inv() * self.stick.pose.sp
+        held = grasping(self.agent, self.stick)
+        rel = pose_in_hand(self.agent, self.stick, grasp)
         along = rel.to_transformation_matrix()[:3, 0]
         along[1] = 0.0  # the pads hold it in the TCP's x-z plane
         along /= np.linalg.norm(along)
@@ -141,8 +136,8 @@ class ReachAndDrag(RLBenchEnv):
         # Gripper down, fingers across the stick; of the two symmetric yaws, the hand's x nearer world +x.
         hand_x = np.array([*heading, 0.0]) * (1.0 if heading[0] >= 0 else -1.0)
         down = np.column_stack([hand_x, np.cross([0.0, 0.0, -1.0], hand_x), [0.0, 0.0, -1.0]])
-        grasp = pose_from(point, down)
-        above = pose_from([*point[:2], self.task_pose.p[2] + ABOVE_Z], down)
+        grasp = pose_from_matrix(down, point)
+        above = pose_from_matrix(down, [*point[:2], self.task_pose.p[2] + ABOVE_Z])
         yield Waypoint(above, gripper=1.0, name="above_stick")
         yield Waypoint(grasp, gripper=0.0, name="grasp")
         yield Waypoint(above, ignore_collisions=True, name="lift")
@@ -174,4 +169,4 @@ class ReachAndDrag(RLBenchEnv):
             rotation = hand_rotation_between((along_hand, np.array([0.0, 1.0, 0.0])), (task @ down_y, closing))
             if rotation[2, 2] < 0:
                 break
-        return pose_from((self.task_pose * sapien.Pose(p=stick_origin)).p - rotation @ origin, rotation)
+        return pose_from_matrix(rotation, (self.task_pose * sapien.Pose(p=stick_origin)).p - rotation @ origin)

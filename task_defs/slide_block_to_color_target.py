@@ -22,8 +22,9 @@ import numpy as np
 import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import build_cube, build_square, sensor_box, task_local, yaw_of
+from polarnet_ms.sim.blocks import build_cube, build_square, sensor_box
 from polarnet_ms.sim.conditions import DetectedIn
+from polarnet_ms.sim.poses import task_local, yaw_of
 from polarnet_ms.sim.waypoints import FINGERTIP_BEYOND_TCP, TOP_DOWN, Waypoint
 
 BLOCK_EDGE, BLOCK_MASS, BLOCK_XY = 0.05625, 0.356, (0.025, -0.025)

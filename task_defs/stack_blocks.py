@@ -25,12 +25,13 @@ fingers hold it by friction alone (a real grasp, which can slip), as in every ta
 import numpy as np
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import build_cube, nearest_equivalent, raised, sensor_box, task_local, yaw_of
+from polarnet_ms.sim.blocks import build_cube, sensor_box
 from polarnet_ms.sim.builders import build_static_box, set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, DetectedSeveral, NothingGrasped
+from polarnet_ms.sim.poses import nearest_equivalent, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.spawn import BoundaryError, SpawnBoundary
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint, yaw_pose
+from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 BLOCK_EDGE, BLOCK_MASS = 0.05, 0.125
 N_TARGETS = N_DISTRACTORS = 4

@@ -31,14 +31,13 @@ import numpy as np
 import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import raised, task_local, yaw_of
 from polarnet_ms.sim.builders import set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
 from polarnet_ms.sim.cups import CUP, build_cup
-from polarnet_ms.sim.kitchen import wrist_centred_yaw
+from polarnet_ms.sim.poses import hand_and_object, raised, task_local, wrist_centred_yaw, yaw_of, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint, yaw_pose
+from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 BOUNDARY = ((0.0, 0.0), (0.20, 0.30))    # (centre, half size), task frame
 MIN_DISTANCE = 0.05
@@ -125,8 +124,8 @@ class StackCups(RLBenchEnv):
     def _bottom_from_tcp(self, cup, grasp: sapien.Pose) -> np.ndarray:
         """World vector from the TCP to ``cup``'s bottom centre: measured while it is held, else
         as the planned ``grasp`` would hold it."""
-        held = bool(self.agent.is_grasping(cup)[0])
-        return cup.pose.sp.p - (self.agent.tcp.pose.sp if held else grasp).p
+        tcp, pose = hand_and_object(self.agent, cup, grasp)
+        return pose.p - tcp.p
 
     def _stack_top(self, carried) -> np.ndarray:
         """Bottom centre of the highest cup other than ``carried`` standing in cup2 (cup2 itself

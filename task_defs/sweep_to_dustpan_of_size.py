@@ -40,11 +40,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import sapien
-from scipy.spatial.transform import Rotation
 
 from polarnet_ms.sim.base_env import ROBOT_BASE, WORKSPACE_X, WORKSPACE_Y, RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import add_posed_box, build_box_actor, sensor_box, task_local
+from polarnet_ms.sim.blocks import build_box_actor, sensor_box
+from polarnet_ms.sim.builders import add_box, half_extents
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn
+from polarnet_ms.sim.poses import about_x, pose_from_matrix, pose_in_hand, task_local
 from polarnet_ms.sim.waypoints import Waypoint
 
 DIRT_EDGE, DIRT_MASS, DIRT_RGB, DIRT_DROP_Z = 0.01, 0.002, (0.46, 0.31, 0.31), 0.025
@@ -108,21 +109,17 @@ def hand_x_up(task_pose: sapien.Pose) -> bool:
     return (turn + np.pi) % (2 * np.pi) - np.pi > WRIST_FLIP
 
 
-def about_x(angle: float, p=(0.0, 0.0, 0.0)) -> sapien.Pose:
-    return sapien.Pose(p=np.asarray(p, dtype=np.float64), q=[np.cos(angle / 2), np.sin(angle / 2), 0.0, 0.0])
-
-
 def build_broom(scene):
     builder = scene.create_actor_builder()
     head_density = HEAD_MASS / float(np.prod(HEAD_SIZE))
     handle_density = HANDLE_MASS / (HANDLE_LENGTH * HANDLE_WIDTH ** 2)
     w, d, h = HEAD_SIZE
-    builder.add_box_collision(sapien.Pose(p=[0, 0, h / 2]), [w / 2, d / 2, h / 2], density=head_density)
-    add_posed_box(builder, sapien.Pose(p=[0, 0, 0.3 * h]), (w, d, 0.6 * h), BRISTLES, collision=False)
-    add_posed_box(builder, sapien.Pose(p=[0, 0, 0.8 * h]), (w, d, 0.4 * h), WOOD, collision=False)
+    add_box(builder, (0, 0, h / 2), [w / 2, d / 2, h / 2], density=head_density)
+    add_box(builder, (0, 0, 0.3 * h), half_extents((w, d, 0.6 * h)), BRISTLES, collision=False)
+    add_box(builder, (0, 0, 0.8 * h), half_extents((w, d, 0.4 * h)), WOOD, collision=False)
     centre = np.array([0.0, 0.0, h]) + HANDLE_AXIS * HANDLE_LENGTH / 2
-    add_posed_box(builder, about_x(-LEAN, centre), (HANDLE_WIDTH, HANDLE_WIDTH, HANDLE_LENGTH), WOOD,
-                  density=handle_density, friction=HANDLE_FRICTION)
+    add_box(builder, about_x(-LEAN, centre), half_extents((HANDLE_WIDTH, HANDLE_WIDTH, HANDLE_LENGTH)), WOOD,
+            density=handle_density, friction=HANDLE_FRICTION)
     builder.initial_pose = sapien.Pose()
     return builder.build(name="broom")
 
@@ -130,20 +127,21 @@ def build_broom(scene):
 def build_dustpan(scene, pan: Dustpan, rgb):
     builder = scene.create_actor_builder()
     (w, d), h = pan.size, pan.wall_height
-    add_posed_box(builder, sapien.Pose(p=[0, -LIP / 2, FLOOR / 2]), (w, d - LIP, FLOOR), rgb, friction=PAN_FRICTION)
+    add_box(builder, (0, -LIP / 2, FLOOR / 2), half_extents((w, d - LIP, FLOOR)), rgb, density=1000.0,
+            friction=PAN_FRICTION)
     slope = np.arctan2(FLOOR, LIP)  # the ramp's top runs from the table at the front edge up to the floor
     top_mid = np.array([0.0, d / 2 - LIP / 2, FLOOR / 2])
     normal = np.array([0.0, np.sin(slope), np.cos(slope)])
-    add_posed_box(builder, about_x(-slope, top_mid - normal * WALL / 2), (w, np.hypot(LIP, FLOOR), WALL), rgb,
-                  friction=PAN_FRICTION)
-    add_posed_box(builder, sapien.Pose(p=[0, -d / 2 + WALL / 2, h / 2]), (w, WALL, h), rgb)
+    add_box(builder, about_x(-slope, top_mid - normal * WALL / 2), half_extents((w, np.hypot(LIP, FLOOR), WALL)), rgb,
+            density=1000.0, friction=PAN_FRICTION)
+    add_box(builder, (0, -d / 2 + WALL / 2, h / 2), half_extents((w, WALL, h)), rgb, density=1000.0)
     side = SIDE_DEPTH * d
     for x in (-w / 2 + WALL / 2, w / 2 - WALL / 2):
-        add_posed_box(builder, sapien.Pose(p=[x, -d / 2 + side / 2, h / 2]), (WALL, side, h), rgb)
+        add_box(builder, (x, -d / 2 + side / 2, h / 2), half_extents((WALL, side, h)), rgb, density=1000.0)
     direction = np.array([0.0, -np.cos(pan.handle_elevation), np.sin(pan.handle_elevation)])
     start = np.array([0.0, -d / 2 + WALL / 2, h])
-    add_posed_box(builder, about_x(np.pi / 2 - pan.handle_elevation, start + direction * pan.handle_length / 2),
-                  (0.02, 0.02, pan.handle_length), rgb)
+    add_box(builder, about_x(np.pi / 2 - pan.handle_elevation, start + direction * pan.handle_length / 2),
+            half_extents((0.02, 0.02, pan.handle_length)), rgb, density=1000.0)
     builder.initial_pose = sapien.Pose()
     return builder.build_static(name=f"dustpan_{pan.name}")
 
@@ -208,15 +206,13 @@ class SweepToDustpanOfSize(RLBenchEnv):
         return self.task_pose.to_transformation_matrix()[:3, :3] @ local
 
     def _hand_pose(self, p) -> sapien.Pose:
-        x, y, z, w = Rotation.from_matrix(self._hand_rotation()).as_quat()
-        return sapien.Pose(p=np.asarray(p, dtype=np.float64), q=[w, x, y, z])
+        return pose_from_matrix(self._hand_rotation(), p)
 
     def _hand_for_head(self, xyz, grasp: sapien.Pose) -> sapien.Pose:
         """TCP pose (hand rotation fixed) that puts the head's bottom centre at task (x, y) and its
         lowest edge at task height z, with the broom as it sits in the hand now (as the planned
         ``grasp`` would hold it while it is not held)."""
-        tcp = self.agent.tcp.pose.sp if bool(self.agent.is_grasping(self.broom)[0]) else grasp
-        in_hand = (tcp.inv() * self.broom.pose.sp).to_transformation_matrix()
+        in_hand = pose_in_hand(self.agent, self.broom, grasp).to_transformation_matrix()
         w, d = HEAD_SIZE[:2]
         corners = np.array([[sx * w / 2, sy * d / 2, 0.0, 1.0] for sx in (-1, 1) for sy in (-1, 1)] + [[0, 0, 0, 1]])
         offsets = (self._hand_rotation() @ (in_hand @ corners.T)[:3]).T   # head points minus the TCP, world

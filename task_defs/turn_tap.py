@@ -22,8 +22,9 @@ import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import JointMoved
-from polarnet_ms.sim.kitchen import Tap, build_tap, wrist_centred_yaw
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint, yaw_pose
+from polarnet_ms.sim.kitchen import Tap, build_tap
+from polarnet_ms.sim.poses import wrist_centred_yaw, yaw_pose
+from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 OPTIONS = ("left", "right")
 TURN = (np.deg2rad(105), -np.deg2rad(105))   # hand rotation about world z per side (rad)

@@ -153,7 +153,8 @@ def test_toppra_respects_velocity_and_acceleration_limits():
 
 def test_feasibility_margins_reject_poses_at_the_edge_of_reach_and_limits(robot_env):
     from polarnet_ms.planning.feasibility import waypoints_reachable
-    from polarnet_ms.sim.waypoints import Waypoint, yaw_pose
+    from polarnet_ms.sim.poses import yaw_pose
+    from polarnet_ms.sim.waypoints import Waypoint
 
     kin = PandaKinematics(robot_env.unwrapped.agent.robot)
     base = np.asarray(kin.base_pose.p)

@@ -13,7 +13,7 @@ import sapien
 
 import task_defs.insert_onto_square_peg as peg_task
 import task_defs.place_shape_in_shape_sorter as sorter_task
-from polarnet_ms.sim.blocks import task_local
+from polarnet_ms.sim.poses import task_local
 from polarnet_ms.sim.shapes import PEG, RING, SORTER, SORTER_SHAPES, convex_pieces
 
 SORTER_ENV, PEG_ENV = sorter_task.PlaceShapeInShapeSorter, peg_task.InsertOntoSquarePeg

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import sapien
 
-from polarnet_ms.sim.blocks import task_local
+from polarnet_ms.sim.poses import task_local
 from polarnet_ms.sim.shelves import BOTTLE, CUPBOARD, GROCERIES, RACK
 from task_defs.place_wine_at_rack_location import PlaceWineAtRackLocation
 from task_defs.put_groceries_in_cupboard import GROCERY_NAMES, PutGroceriesInCupboard, hand_clearance

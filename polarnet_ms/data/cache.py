@@ -1,7 +1,7 @@
 """Preprocessed PolarNet data: one pass over a keystep dataset, reused by every training run.
 
 Layout of a cache directory (default ``<dataset>/polarnet_cache/pc-<config key>/``):
-  ep_000000.npz ...     one per episode, written atomically (tmp + os.replace); present = done, so an
+  ep_000000.npz ...     one per episode, written atomically (polarnet_ms.atomic); present = done, so an
                         interrupted build resumes where it stopped
       fts     (sum_k N_k, C) float32  voxelised features of every keystep (before 2048-point sampling)
       offsets (K + 1,) int64          keystep k is fts[offsets[k]:offsets[k+1]]
@@ -16,7 +16,6 @@ from __future__ import annotations
 
 from dataclasses import asdict
 import json
-import os
 from pathlib import Path
 from typing import Sequence
 
@@ -24,6 +23,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from ..atomic import atomic_path
+from ..jsonlog import write_json
 from .episode import Episode
 from .pointcloud import PointCloudConfig, process_keystep
 
@@ -32,13 +33,6 @@ CACHE_VERSION = 1
 
 class CacheError(Exception):
     """A cache that cannot be used (missing, wrong version, other config); the message is one line."""
-
-
-def _atomic(path: Path, write) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # unique per process (DDP ranks, loader workers)
-    with open(tmp, "wb") as f:
-        write(f)
-    os.replace(tmp, path)
 
 
 def cache_dir_for(dataset_dir: str | Path, cfg: PointCloudConfig, cache_root: str | Path | None = None) -> Path:
@@ -65,9 +59,10 @@ def build_cache(episodes: Sequence[Episode], task: str, out: str | Path, cfg: Po
             states=np.array([[*k.tcp_pose, k.gripper_open] for k in ep.keysteps], dtype=np.float32),
             info=np.array(json.dumps({"task": ep.task, "variation": ep.variation, "seed": ep.seed,
                                       "instructions": list(ep.instructions)})))
-        _atomic(path, lambda f: np.savez(f, **arrays))
+        with atomic_path(path) as tmp, tmp.open("wb") as f:
+            np.savez(f, **arrays)
     meta = {"version": CACHE_VERSION, "task": task, "num_episodes": len(episodes), "pointcloud": asdict(cfg)}
-    _atomic(out / "meta.json", lambda f: f.write(json.dumps(meta, indent=1).encode()))
+    write_json(out / "meta.json", meta)
     return out
 
 
@@ -104,5 +99,6 @@ def text_cache(out: str | Path, encoder, strings: list[str]) -> dict[str, torch.
     for s in tqdm(missing, desc="instructions", unit="str", disable=not missing):
         table[s] = encoder.one(s)
     if missing:
-        _atomic(path, lambda f: torch.save(table, f))
+        with atomic_path(path) as tmp, tmp.open("wb") as f:
+            torch.save(table, f)
     return table

@@ -9,13 +9,13 @@ This module is the only code that knows the schema; it never imports the simulat
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
 import numpy as np
 
+from ..atomic import atomic_path
 from ..jsonlog import write_json
 from .episode import CameraFrame, Episode, Keystep
 
@@ -81,24 +81,23 @@ def _episode_json(record: EpisodeRecord, episode_id: int, control_mode: str) -> 
 def write_part(path: Path, record: EpisodeRecord, env_info: dict) -> None:
     """One episode as a standalone ManiSkill-format trajectory (``path`` + same-stem .json), atomically."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with h5py.File(tmp, "w") as f:
-        f.attrs["schema"] = SCHEMA
-        g = f.create_group("traj_0")
-        g.create_dataset("actions", data=record.actions.astype(np.float32))
-        g.create_dataset("success", data=record.success.astype(bool))
-        g.create_dataset("terminated", data=record.success.astype(bool))
-        g.create_dataset("truncated", data=np.zeros(len(record.actions), dtype=bool))
-        _write_tree(g.create_group("env_states"), record.env_states)
-        _write_keysteps(g.create_group("keysteps"), record.episode.keysteps)
-        g.attrs["task"] = record.episode.task
-        g.attrs["variation"] = record.episode.variation
-        g.attrs["seed"] = record.episode.seed
-        g.attrs["instructions"] = json.dumps(record.episode.instructions)
-    meta = dict(env_info=env_info, schema=SCHEMA,
-                episodes=[_episode_json(record, 0, env_info["env_kwargs"]["control_mode"])])
-    write_json(path.with_suffix(".json"), meta)
-    os.replace(tmp, path)  # the .h5 lands last: a part counts as written once its .h5 exists
+    with atomic_path(path) as tmp:  # the .h5 lands last: a part counts as written once its .h5 exists
+        with h5py.File(tmp, "w") as f:
+            f.attrs["schema"] = SCHEMA
+            g = f.create_group("traj_0")
+            g.create_dataset("actions", data=record.actions.astype(np.float32))
+            g.create_dataset("success", data=record.success.astype(bool))
+            g.create_dataset("terminated", data=record.success.astype(bool))
+            g.create_dataset("truncated", data=np.zeros(len(record.actions), dtype=bool))
+            _write_tree(g.create_group("env_states"), record.env_states)
+            _write_keysteps(g.create_group("keysteps"), record.episode.keysteps)
+            g.attrs["task"] = record.episode.task
+            g.attrs["variation"] = record.episode.variation
+            g.attrs["seed"] = record.episode.seed
+            g.attrs["instructions"] = json.dumps(record.episode.instructions)
+        meta = dict(env_info=env_info, schema=SCHEMA,
+                    episodes=[_episode_json(record, 0, env_info["env_kwargs"]["control_mode"])])
+        write_json(path.with_suffix(".json"), meta)
 
 
 def merge_parts(task_dir: Path, part_paths: list[Path], env_info: dict, extra: dict | None = None) -> int:
@@ -114,21 +113,20 @@ def merge_parts(task_dir: Path, part_paths: list[Path], env_info: dict, extra: d
         meta = json.loads(Path(part).with_suffix(".json").read_text())
         sources.append((Path(part), "traj_0", meta["episodes"][0]))
     sources.sort(key=lambda s: s[2]["episode_seed"])
-    tmp = task_dir / f".{TRAJECTORY}.h5.tmp"
     episodes = []
     handles: dict[Path, h5py.File] = {}
-    try:
-        with h5py.File(tmp, "w") as out:
-            out.attrs["schema"] = SCHEMA
-            for k, (src, group, ep) in enumerate(sources):
-                if src not in handles:
-                    handles[src] = h5py.File(src, "r")
-                handles[src].copy(handles[src][group], out, name=f"traj_{k}")
-                episodes.append({**ep, "episode_id": k})
-    finally:
-        for h in handles.values():
-            h.close()
-    os.replace(tmp, h5_path)
+    with atomic_path(h5_path) as tmp:  # renamed once every source is closed
+        try:
+            with h5py.File(tmp, "w") as out:
+                out.attrs["schema"] = SCHEMA
+                for k, (src, group, ep) in enumerate(sources):
+                    if src not in handles:
+                        handles[src] = h5py.File(src, "r")
+                    handles[src].copy(handles[src][group], out, name=f"traj_{k}")
+                    episodes.append({**ep, "episode_id": k})
+        finally:
+            for h in handles.values():
+                h.close()
     write_json(h5_path.with_suffix(".json"), dict(env_info=env_info, schema=SCHEMA, episodes=episodes, **(extra or {})))
     for part in part_paths:
         Path(part).unlink(missing_ok=True)

@@ -43,12 +43,9 @@ class PlanningError(RuntimeError):
 @dataclass
 class MoveReport:
     planner: str                      # line | rrt | linear | none
-    steps: int                        # control steps executed
-    final_joint_error: float          # rad, max over arm joints
     tcp_error: float                  # metres, reached TCP vs requested
-    collisions_ignored: bool = False
     timings_ms: dict = field(default_factory=dict)
-    settle_steps: int = 0             # of ``steps``, those holding the goal after the timed path ended
+    settle_steps: int = 0             # control steps holding the goal after the timed path ended
     gripper_steps: int = 0            # control steps spent actuating the gripper after arriving
 
 
@@ -146,33 +143,29 @@ class ArmExecutor:
         t1 = time.perf_counter()
         trajectory = time_parameterize(path[:, :ARM_DOF], self.dt, self.velocity_scale, self.velocity_scale)
         t2 = time.perf_counter()
-        steps = 0
         for i in range(len(trajectory)):
             # command slightly ahead: pd_joint_pos lags ~0.1 s * velocity behind its target
             self.step(trajectory[min(i + self.lookahead, len(trajectory) - 1)])
-            steps += 1
             if stop_on_success and self.success_seen:
                 break
         goal = trajectory[-1]
-        tracked = steps
+        settle_steps = 0
         for _ in range(HOLD_STEPS):
             if np.max(np.abs(self.qpos()[:ARM_DOF] - goal)) < SETTLED_RAD or (stop_on_success and self.success_seen):
                 break
             self.step(goal)
-            steps += 1
+            settle_steps += 1
         t3 = time.perf_counter()
         reached = self.kin.tcp_pose(self.qpos())
-        return MoveReport(planner, steps, float(np.max(np.abs(self.qpos()[:ARM_DOF] - goal))),
-                          float(np.linalg.norm(reached.p - target.p)), ignore_collisions,
+        return MoveReport(planner, float(np.linalg.norm(reached.p - target.p)),
                           dict(plan=(t1 - t0) * 1e3, timing=(t2 - t1) * 1e3, execute=(t3 - t2) * 1e3),
-                          settle_steps=steps - tracked)
+                          settle_steps=settle_steps)
 
     def execute_waypoint(self, waypoint, stop_on_success: bool = False) -> MoveReport:
         """Reach a task :class:`~polarnet_ms.sim.waypoints.Waypoint`, then apply its gripper action."""
         report = self.move_to(waypoint.pose, waypoint.ignore_collisions, waypoint.linear, stop_on_success)
         if waypoint.gripper is not None and not (stop_on_success and self.success_seen):
             report.gripper_steps = self.actuate_gripper(waypoint.gripper)
-            report.steps += report.gripper_steps
         return report
 
     def actuate_gripper(self, open_amount: float) -> int:

@@ -30,9 +30,11 @@ from polarnet_ms.planning.feasibility import waypoints_reachable
 from polarnet_ms.planning.kinematics import PandaKinematics
 
 from . import lowpoly_panda  # noqa: F401  (registers the "panda_lowpoly" agent)
+from .builders import build_box
 from .conditions import Condition
+from .poses import about_y, wxyz, xyzw, yaw_pose
 from .render import render_backend_name
-from .waypoints import Waypoint, yaw_pose
+from .waypoints import Waypoint
 
 # RLBench's Panda model frame is link0's bounding-box centre at (-0.309, 0, 0.82); link0's URDF
 # origin sits 4.1 cm in front of and 7 cm below that centre.
@@ -58,8 +60,8 @@ WRIST_FAR = 3.5
 WRIST_TILT_DEG = 5.0        # RLBench's wrist camera is pitched ~5 deg toward the gripper axis
 # On panda_hand: camera +x along the hand's approach axis (+z), 5 cm off-axis (RLBench: ~9 cm
 # behind the tip, 5 cm off-axis), pitched down (toward the fingers) by WRIST_TILT_DEG.
-WRIST_MOUNT = sapien.Pose(p=[0.0465, -0.02, 0.036], q=[0.0, 0.70710678, 0.0, 0.70710678]) * sapien.Pose(
-    q=[np.cos(np.deg2rad(WRIST_TILT_DEG) / 2), 0.0, np.sin(np.deg2rad(WRIST_TILT_DEG) / 2), 0.0])
+WRIST_MOUNT = sapien.Pose(p=[0.0465, -0.02, 0.036], q=[0.0, 0.70710678, 0.0, 0.70710678]) * about_y(
+    np.deg2rad(WRIST_TILT_DEG))
 SETTLE_STEPS = 10           # RLBench STEPS_BEFORE_EPISODE_START, in control steps of 0.05 s
 PLACEMENT_TRIES = 40        # RLBench retries init_episode up to 40 times on reset
 
@@ -162,13 +164,9 @@ class RLBenchEnv(BaseEnv):
 
     def _load_scene(self, options: dict):
         half = [(TABLE_X[1] - TABLE_X[0]) / 2, (TABLE_Y[1] - TABLE_Y[0]) / 2, TABLE_TOP_Z / 2]
-        builder = self.scene.create_actor_builder()
         centre = [(TABLE_X[0] + TABLE_X[1]) / 2, (TABLE_Y[0] + TABLE_Y[1]) / 2, TABLE_TOP_Z / 2]
-        builder.add_box_collision(sapien.Pose(centre), half)
-        builder.add_box_visual(sapien.Pose(centre), half, material=sapien.render.RenderMaterial(
-            base_color=[0.55, 0.42, 0.32, 1.0]))
-        builder.initial_pose = sapien.Pose()
-        self.table = builder.build_static(name="table")
+        self.table = build_box(self.scene, "table", half, (0.55, 0.42, 0.32), body="static", density=1000.0,
+                               at=centre)
         self.ground = self._build_floor()
         self.load_task()
 
@@ -248,20 +246,14 @@ class RLBenchEnv(BaseEnv):
             camera = self._sensors[name].camera
             pose = camera.get_local_pose().sp
             shift = rng.uniform(-factor, factor, 3) * 0.01
-            x, y, z, w = Rotation.from_euler("xyz", rng.uniform(-5 * factor, 5 * factor, 3), degrees=True).as_quat()
-            camera.set_local_pose(sapien.Pose(p=pose.p + shift, q=pose.q) * sapien.Pose(q=[w, x, y, z]))
+            turn = Rotation.from_euler("xyz", rng.uniform(-5 * factor, 5 * factor, 3), degrees=True).as_quat()
+            camera.set_local_pose(sapien.Pose(p=pose.p + shift, q=pose.q) * sapien.Pose(q=wxyz(turn)))
 
     # ----- observations --------------------------------------------------------------------
-    def gripper_open_amount(self) -> float:
-        """Mean finger opening in [0, 1] (1 = fully open, 0.04 m per finger)."""
-        fingers = self.agent.robot.get_qpos()[0, 7:9].cpu().numpy()
-        return float(np.clip(fingers.mean() / 0.04, 0.0, 1.0))
-
     def tcp_pose(self) -> np.ndarray:
         """(7,) world TCP pose [x, y, z, qx, qy, qz, qw] (xyzw, the dataset's order)."""
         pose = self.agent.tcp.pose.sp
-        w, x, y, z = pose.q
-        return np.array([*pose.p, x, y, z, w], dtype=np.float64)
+        return np.array([*pose.p, *xyzw(pose.q)], dtype=np.float64)
 
     def capture(self, gripper_open: float, frame: int = 0, cameras=CAMERAS) -> Keystep:
         """Render ``cameras`` now and return a :class:`Keystep` (RGB, depth m, intrinsics, extrinsics)."""

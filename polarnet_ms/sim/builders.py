@@ -11,24 +11,59 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
+from .poses import about_y, about_z
+
 WOOD = (0.72, 0.62, 0.48)
 DRAWER_WOOD = (0.86, 0.81, 0.74)
 HANDLE_GREY = (0.35, 0.35, 0.35)
 
 # Joint frame: a prismatic joint moves along its frame's +x.
-ALONG_Y = sapien.Pose(q=[np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)])   # x -> +y
-ALONG_Z = sapien.Pose(q=[np.cos(np.pi / 4), 0.0, -np.sin(np.pi / 4), 0.0])  # x -> +z
+ALONG_Y = about_z(np.pi / 2)    # x -> +y
+ALONG_Z = about_y(-np.pi / 2)   # x -> +z
 
 
 def material(rgb) -> sapien.render.RenderMaterial:
     return sapien.render.RenderMaterial(base_color=[*rgb, 1.0])
 
 
-def add_box(builder, centre, half_size, rgb, collision: bool = True, density: float = 500.0) -> None:
-    pose = sapien.Pose(p=np.asarray(centre, dtype=np.float64))
+def friction_material(friction: float) -> sapien.physx.PhysxMaterial:
+    """A PhysX material with static = dynamic ``friction`` and no restitution."""
+    return sapien.physx.PhysxMaterial(friction, friction, 0.0)
+
+
+def add_box(builder, at, half_size, rgb=None, collision: bool = True, density: float = 500.0,
+            friction: float | sapien.physx.PhysxMaterial | None = None) -> None:
+    """A box of half extents ``half_size`` at ``at`` (a pose, or a centre point) in an actor or link
+    builder's frame: collision unless ``collision`` is False, of ``density`` kg/m^3 and ``friction``
+    (a coefficient, static = dynamic, or a PhysX material; None: the scene's default, 0.3), and a
+    visual of colour ``rgb`` unless it is None."""
+    pose = at if isinstance(at, sapien.Pose) else sapien.Pose(p=np.asarray(at, dtype=np.float64))
     if collision:
-        builder.add_box_collision(pose, half_size, density=density)
-    builder.add_box_visual(pose, half_size, material=material(rgb))
+        physical = friction if friction is None or isinstance(friction, sapien.physx.PhysxMaterial) \
+            else friction_material(friction)
+        builder.add_box_collision(pose, half_size, material=physical, density=density)
+    if rgb is not None:
+        builder.add_box_visual(pose, half_size, material=material(rgb))
+
+
+def half_extents(size) -> list[float]:
+    """Half extents of a box of full edge lengths ``size``."""
+    return [float(s) / 2 for s in size]
+
+
+def build_box(scene, name: str, half_size, rgb, body: str = "dynamic", density: float = 500.0,
+              mass: float | None = None, friction: float | None = None, collision: bool = True,
+              at=(0.0, 0.0, 0.0), initial_pose: sapien.Pose | None = None):
+    """A one-box actor (see :func:`add_box`): ``body`` "dynamic", "static" or "kinematic"; ``mass``
+    (kg, uniform) replaces ``density``; the box sits at ``at`` in the actor's frame, the actor at
+    ``initial_pose`` (default the origin)."""
+    if mass is not None:
+        density = mass / float(np.prod(2 * np.asarray(half_size, dtype=np.float64)))
+    builder = scene.create_actor_builder()
+    add_box(builder, at, half_size, rgb, collision=collision, density=density, friction=friction)
+    builder.initial_pose = sapien.Pose() if initial_pose is None else initial_pose
+    build = {"dynamic": builder.build, "static": builder.build_static, "kinematic": builder.build_kinematic}[body]
+    return build(name=name)
 
 
 def add_cylinder_z(builder, centre, radius, half_height, rgb, collision: bool = True) -> None:
@@ -50,10 +85,7 @@ def set_color(entity_like, rgb) -> None:
 
 
 def build_static_box(scene, name: str, half_size, rgb):
-    builder = scene.create_actor_builder()
-    add_box(builder, (0, 0, 0), half_size, rgb)
-    builder.initial_pose = sapien.Pose()
-    return builder.build_static(name=name)
+    return build_box(scene, name, half_size, rgb, body="static")
 
 
 @dataclass

@@ -12,7 +12,9 @@ from dataclasses import dataclass
 import coal
 import sapien
 
-from polarnet_ms.planning.collision import coal_transform, body_shapes
+from polarnet_ms.coal_shapes import body_shapes, coal_box, coal_cylinder, coal_transform
+
+from .poses import grasping
 
 
 class Condition:
@@ -53,8 +55,8 @@ class Volume:
 
     def geometry(self):
         if self.half_size is not None:
-            return coal.Box(*[float(2 * h) for h in self.half_size])
-        return coal.Cylinder(float(self.radius), float(2 * self.half_height))
+            return coal_box(self.half_size)
+        return coal_cylinder(self.radius, self.half_height)
 
 
 class DetectedIn(Condition):
@@ -98,7 +100,7 @@ class NothingGrasped(Condition):
         self.agent, self.objects = agent, objects
 
     def __call__(self) -> bool:
-        return not any(bool(self.agent.is_grasping(obj)[0]) for obj in self.objects)
+        return not any(grasping(self.agent, obj) for obj in self.objects)
 
 
 class ConditionSet(Condition):

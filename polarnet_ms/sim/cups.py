@@ -14,8 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
-from .builders import add_cylinder_z, material
+from .builders import add_box, add_cylinder_z, friction_material, material
 from .meshes import cached_mesh_file
+from .poses import about_y, about_z
 
 
 # ----- stack_cups -----------------------------------------------------------------------------
@@ -90,15 +91,15 @@ def add_cup_collision(builder, shape: CupShape, density: float, physical_materia
     ]
     for k in range(s.sectors):
         azimuth = s.sector_angle(k)
-        turn = sapien.Pose(q=[np.cos(azimuth / 2), 0.0, 0.0, np.sin(azimuth / 2)])
+        turn = about_z(azimuth)
         for radius, z, half_t, half_h, lean in rings:
             # Outward along the box's x, tangent along its y; lean tips its top outward.
             half_w = (radius + half_t) * np.tan(half_angle) + half_t
-            pose = turn * sapien.Pose(p=[radius, 0.0, z], q=[np.cos(lean / 2), 0.0, np.sin(lean / 2), 0.0])
-            builder.add_box_collision(pose, [half_t, half_w, half_h], material=physical_material, density=density)
+            pose = turn * about_y(lean, [radius, 0.0, z])
+            add_box(builder, pose, [half_t, half_w, half_h], density=density, friction=physical_material)
     floor_half = s.bottom_radius * np.cos(np.pi / 4) - s.wall
-    builder.add_box_collision(sapien.Pose(p=[0, 0, s.floor / 2]), [floor_half, floor_half, s.floor / 2],
-                              material=physical_material, density=density)
+    add_box(builder, (0, 0, s.floor / 2), [floor_half, floor_half, s.floor / 2], density=density,
+            friction=physical_material)
 
 
 def cup_visual_file(shape: CupShape = CUP, sections: int = 24) -> str:
@@ -128,7 +129,7 @@ def _key(shape) -> str:
 def build_cup(scene, name: str, rgb, density: float = 1000.0, friction: float = 0.6, shape: CupShape = CUP):
     """A dynamic cup (~60 g), its frame at the centre of its bottom."""
     builder = scene.create_actor_builder()
-    add_cup_collision(builder, shape, density, sapien.physx.PhysxMaterial(friction, friction, 0.0))
+    add_cup_collision(builder, shape, density, friction_material(friction))
     builder.add_visual_from_file(cup_visual_file(shape), material=material(rgb))
     builder.initial_pose = sapien.Pose()
     return builder.build(name=name)
@@ -170,26 +171,22 @@ def build_mug(scene, name: str, rgb=MUG_WHITE, density: float = 800.0, friction:
     the arm creep out of the pads. ``angular_damping`` (1/s) stands for the friction of a handle
     turning on its spoke: undamped, a hung mug swings for many seconds, into the arm's next path."""
     s = shape
-    physical = sapien.physx.PhysxMaterial(friction, friction, 0.0)
+    physical = friction_material(friction)
     builder = scene.create_actor_builder()
     radius = s.radius - s.wall / 2
     half_w = s.radius * np.tan(np.pi / s.sectors) + s.wall / 2
     for k in range(s.sectors):
         azimuth = 2 * np.pi * k / s.sectors          # flat faces at +-y, where the pads close
-        pose = sapien.Pose(p=[radius * np.cos(azimuth), radius * np.sin(azimuth), s.height / 2],
-                           q=[np.cos(azimuth / 2), 0.0, 0.0, np.sin(azimuth / 2)])
-        builder.add_box_collision(pose, [s.wall / 2, half_w, s.height / 2], material=physical, density=density)
+        pose = about_z(azimuth, [radius * np.cos(azimuth), radius * np.sin(azimuth), s.height / 2])
+        add_box(builder, pose, [s.wall / 2, half_w, s.height / 2], density=density, friction=physical)
     floor_half = (s.radius - s.wall) * np.cos(np.pi / 4)
-    builder.add_box_collision(sapien.Pose(p=[0, 0, s.floor / 2]), [floor_half, floor_half, s.floor / 2],
-                              material=physical, density=density)
+    add_box(builder, (0, 0, s.floor / 2), [floor_half, floor_half, s.floor / 2], density=density, friction=physical)
     (r0, r1), (z0, z1) = s.hole_radial, s.hole_z
     bars = [((r0 + r1 + s.bar) / 2 - s.wall / 2, z1 + s.bar / 2, (r1 + s.bar - r0 + s.wall) / 2, s.bar / 2),  # top
             (r1 + s.bar / 2, (z0 + z1) / 2, s.bar / 2, (z1 - z0) / 2),                                       # outer
             ((r0 + r1 + s.bar) / 2 - s.wall / 2, z0 - s.bar / 2, (r1 + s.bar - r0 + s.wall) / 2, s.bar / 2)]  # bottom
     for x, z, half_x, half_z in bars:
-        pose, half = sapien.Pose(p=[x, 0.0, z]), [half_x, s.bar_half_width, half_z]
-        builder.add_box_collision(pose, half, material=physical, density=density)
-        builder.add_box_visual(pose, half, material=material(rgb))
+        add_box(builder, (x, 0.0, z), [half_x, s.bar_half_width, half_z], rgb, density=density, friction=physical)
     builder.add_visual_from_file(mug_visual_file(shape), material=material(rgb))
     builder.initial_pose = sapien.Pose()
     mug = builder.build(name=name)
@@ -240,10 +237,8 @@ class MugTreeShape:
     def spoke_pose(self, k: int) -> sapien.Pose:
         """Tree-frame pose of spoke ``k``'s middle, its x along the spoke, its y horizontal."""
         yaw, pitch = self.spoke_yaws[k], -self.spoke_slant    # about +y: -pitch lifts +x
-        turn = sapien.Pose(q=[np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
-        tilt = sapien.Pose(q=[np.cos(pitch / 2), 0.0, np.sin(pitch / 2), 0.0])
         middle = self.spoke_root(k) + self.spoke_direction(k) * self.spoke_length / 2
-        return sapien.Pose(p=middle) * turn * tilt
+        return sapien.Pose(p=middle) * about_z(yaw) * about_y(pitch)
 
 
 MUG_TREE = MugTreeShape()
@@ -253,11 +248,10 @@ def build_mug_tree(scene, name: str = "mug_tree", shape: MugTreeShape = MUG_TREE
     """A kinematic mug tree; its spokes are high-friction capsules so a hung mug stays put."""
     s = shape
     builder = scene.create_actor_builder()
-    half = [s.base_half, s.base_half, s.base_height / 2]
-    builder.add_box_collision(sapien.Pose(p=[0, 0, s.base_height / 2]), half)
-    builder.add_box_visual(sapien.Pose(p=[0, 0, s.base_height / 2]), half, material=material(TREE_WOOD))
+    add_box(builder, (0, 0, s.base_height / 2), [s.base_half, s.base_half, s.base_height / 2], TREE_WOOD,
+            density=1000.0)
     add_cylinder_z(builder, (0, 0, s.pole_height / 2), s.pole_radius, s.pole_height / 2, TREE_WOOD)
-    grip = sapien.physx.PhysxMaterial(spoke_friction, spoke_friction, 0.0)
+    grip = friction_material(spoke_friction)
     for k in range(len(s.spoke_yaws)):
         pose, half_length = s.spoke_pose(k), s.spoke_length / 2 - s.spoke_radius
         builder.add_capsule_collision(pose, s.spoke_radius, half_length, material=grip)

@@ -12,31 +12,15 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
-from .base_env import ROBOT_BASE
-from .builders import ALONG_Z, add_box, add_cylinder_z, material
+from .builders import ALONG_Z, add_box, add_cylinder_z, build_box, material
 from .meshes import cached_mesh_file
+from .poses import about_z
 
 
 def build_box_item(scene, name: str, size: float, rgb, mass: float):
     """A dynamic cube of edge ``size`` and ``mass`` kg, its frame at its centre."""
-    builder = scene.create_actor_builder()
-    add_box(builder, (0, 0, 0), [size / 2] * 3, rgb, density=mass / size ** 3)
-    builder.initial_pose = sapien.Pose(p=[0, 0, size / 2])
-    return builder.build(name=name)
-
-
-def wrist_centred_yaw(yaw: float, tcp_xy, turn: float = 0.0) -> float:
-    """The top-down TCP yaw among ``yaw + k*pi`` (the same two-finger grasp) that keeps the Panda's
-    wrist joint centred while the hand then turns by ``turn`` rad about world z at ``tcp_xy``.
-
-    Top-down, joint 7 is about ``pi/4 - yaw + azimuth`` (azimuth of the TCP seen from the robot
-    base; measured with our IK), so a turn of ``turn`` sweeps it through ``-turn``. The yaw
-    nearest to the one that centres the sweep on 0 keeps joint 7 within ``|turn|/2 + pi/2`` of 0,
-    inside its +-2.9 rad limits for turns up to ~2.6 rad.
-    """
-    dx, dy = np.asarray(tcp_xy[:2], dtype=np.float64) - np.asarray(ROBOT_BASE[:2])
-    best = np.pi / 4 + np.arctan2(dy, dx) - turn / 2   # the yaw that puts joint 7 at +turn/2
-    return float(yaw + np.pi * np.round((best - yaw) / np.pi))
+    return build_box(scene, name, [size / 2] * 3, rgb, density=mass / size ** 3,
+                     initial_pose=sapien.Pose(p=[0, 0, size / 2]))
 
 
 # ----- turn_tap -------------------------------------------------------------------------------
@@ -145,11 +129,8 @@ def build_lid(scene, name: str, segments: int = 16):
     half_width = r * np.tan(np.pi / segments) + JAR.skirt_wall / 2   # adjacent boxes overlap: no gaps
     for k in range(segments):
         angle = 2 * np.pi * k / segments
-        pose = sapien.Pose(p=[r * np.cos(angle), r * np.sin(angle), -half_h + skirt_half_h],
-                           q=[np.cos(angle / 2), 0, 0, np.sin(angle / 2)])
-        half = [JAR.skirt_wall / 2, half_width, skirt_half_h]
-        builder.add_box_collision(pose, half, density=500.0)
-        builder.add_box_visual(pose, half, material=material(LID_WHITE))
+        pose = about_z(angle, [r * np.cos(angle), r * np.sin(angle), -half_h + skirt_half_h])
+        add_box(builder, pose, [JAR.skirt_wall / 2, half_width, skirt_half_h], LID_WHITE, density=500.0)
     builder.initial_pose = sapien.Pose(p=[0, 0, half_h])
     return builder.build(name=name)
 

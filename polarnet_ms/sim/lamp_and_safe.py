@@ -13,9 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
-from .base_env import ROBOT_BASE
-from .builders import ALONG_Z, add_box, add_cylinder_z, material
+from .builders import ALONG_Z, add_box, add_cylinder_z, friction_material, material
 from .meshes import cached_mesh_file
+from .poses import about_z
 
 
 def add_ring(builder, z0: float, z1: float, inner_radius: float, wall: float, rgb, segments: int = 16) -> None:
@@ -26,10 +26,8 @@ def add_ring(builder, z0: float, z1: float, inner_radius: float, wall: float, rg
     half = [wall / 2, half_width, (z1 - z0) / 2]
     for k in range(segments):
         angle = 2 * np.pi * k / segments
-        pose = sapien.Pose(p=[r * np.cos(angle), r * np.sin(angle), (z0 + z1) / 2],
-                           q=[np.cos(angle / 2), 0, 0, np.sin(angle / 2)])
-        builder.add_box_collision(pose, half)
-        builder.add_box_visual(pose, half, material=material(rgb))
+        pose = about_z(angle, [r * np.cos(angle), r * np.sin(angle), (z0 + z1) / 2])
+        add_box(builder, pose, half, rgb, density=1000.0)
 
 
 # ----- light_bulb_in ---------------------------------------------------------------------------
@@ -118,7 +116,7 @@ def bulb_glass_file() -> str:
 def build_bulb(scene, name: str):
     """A dynamic bulb (about 45 g), frame at its base's bottom."""
     builder = scene.create_actor_builder()
-    physical = sapien.physx.PhysxMaterial(BULB_FRICTION, BULB_FRICTION, 0.0)
+    physical = friction_material(BULB_FRICTION)
     glass = sapien.Pose(p=[0, 0, BULB.glass_centre])
     builder.add_convex_collision_from_file(bulb_glass_file(), glass, material=physical, density=250.0)
     builder.add_visual_from_file(bulb_glass_file(), glass, material=material(BULB_GLASS_RGB))
@@ -154,17 +152,6 @@ def build_lamp(scene, name: str = "lamp_base"):
     add_ring(builder, LAMP.socket_floor, LAMP.socket_rim, LAMP.socket_inner_radius, LAMP.socket_wall, SOCKET_RGB)
     builder.initial_pose = sapien.Pose()
     return builder.build_kinematic(name=name)
-
-
-def symmetric_wrist_yaw(yaw: float, period: float, tcp_xy, turn: float) -> float:
-    """The top-down TCP yaw among ``yaw + k * period`` (equivalent grasps of an object with that
-    rotational symmetry) that centres the Panda's wrist joint while the hand turns ``turn`` rad about
-    world z at ``tcp_xy``: :func:`polarnet_ms.sim.kitchen.wrist_centred_yaw` for any period (joint 7
-    is about ``pi/4 - yaw + azimuth`` of the TCP seen from the robot base), so joint 7 stays within
-    ``|turn|/2 + period/2`` of 0."""
-    dx, dy = np.asarray(tcp_xy[:2], dtype=np.float64) - np.asarray(ROBOT_BASE[:2])
-    centred = np.pi / 4 + np.arctan2(dy, dx) - turn / 2
-    return float(yaw + period * np.round((centred - yaw) / period))
 
 
 # ----- put_money_in_safe -----------------------------------------------------------------------

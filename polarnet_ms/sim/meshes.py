@@ -11,6 +11,8 @@ import os
 from pathlib import Path
 from typing import Callable
 
+from polarnet_ms.atomic import atomic_path
+
 
 def cache_root() -> Path:
     return Path(os.environ.get("POLARNET_MS_CACHE", Path.home() / ".cache" / "polarnet_ms"))
@@ -22,7 +24,6 @@ def cached_mesh_file(name: str, make: Callable[[], "trimesh.Trimesh"]) -> str:  
     path = cache_root() / "meshes" / name
     if not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{os.getpid()}.{path.name}")
-        make().export(tmp)
-        os.replace(tmp, path)  # atomic: concurrent workers write the same bytes
+        with atomic_path(path) as tmp:  # concurrent workers write the same bytes
+            make().export(tmp, file_type=path.suffix[1:])
     return str(path)

@@ -15,12 +15,10 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
-from .base_env import ROBOT_BASE
-from .blocks import yaw_of
 from .builders import add_box, material
-from .kitchen import wrist_centred_yaw
 from .meshes import cached_mesh_file
-from .waypoints import TOP_DOWN, yaw_pose
+from .poses import azimuth, hand_and_object, wrist_centred_yaw, yaw_of, yaw_pose
+from .waypoints import TOP_DOWN
 
 _EPS = 1e-9
 
@@ -402,21 +400,15 @@ def carry_pose(hand: sapien.Pose, held: sapien.Pose, xyz, yaw: float) -> sapien.
     return yaw_pose(tcp, yaw_of(hand) + turn) * TOP_DOWN
 
 
-def _azimuth(xy) -> float:
-    """Direction of world ``xy`` seen from the robot base (rad)."""
-    d = np.asarray(xy[:2], dtype=np.float64) - np.asarray(ROBOT_BASE[:2])
-    return float(np.arctan2(d[1], d[0]))
-
-
 def carry_wrist_yaw(yaw: float, grasp_xy, drop_xy, turn: float) -> tuple[float, float]:
     """(hand yaw, strain) for a top-down grasp at ``grasp_xy`` whose hand then turns by ``turn``
     while carrying to ``drop_xy``: of ``yaw + k*pi`` (the same grasp), the one that centres the
     wrist joint over the carry, and the larger |joint 7| (rad, estimated) at its two ends.
     Top-down, joint 7 is about ``pi/4 - yaw + azimuth`` (see :func:`wrist_centred_yaw`), so the
     change of azimuth between grasp and drop adds to the turn."""
-    sweep = turn - (_azimuth(drop_xy) - _azimuth(grasp_xy))
+    sweep = turn - (azimuth(drop_xy) - azimuth(grasp_xy))
     chosen = wrist_centred_yaw(yaw, grasp_xy, sweep)
-    joint7 = np.pi / 4 - chosen + _azimuth(grasp_xy)
+    joint7 = np.pi / 4 - chosen + azimuth(grasp_xy)
     strain = max(abs(np.angle(np.exp(1j * joint7))), abs(np.angle(np.exp(1j * (joint7 - sweep)))))
     return chosen, float(strain)
 
@@ -425,6 +417,4 @@ def carry_held(agent, actor, grasp: sapien.Pose, grasped_at: sapien.Pose, xyz, y
     """:func:`carry_pose` for ``actor`` in ``agent``'s hand: from their poses now while it is held,
     else (the reset's reachability check, before the grasp) from the planned ``grasp`` of the
     actor at ``grasped_at``."""
-    if bool(agent.is_grasping(actor)[0]):
-        return carry_pose(agent.tcp.pose.sp, actor.pose.sp, xyz, yaw)
-    return carry_pose(grasp, grasped_at, xyz, yaw)
+    return carry_pose(*hand_and_object(agent, actor, grasp, grasped_at), xyz, yaw)

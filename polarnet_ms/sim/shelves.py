@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
-from .builders import ALONG_Z, WOOD, add_box, add_cylinder_z, material
+from .builders import ALONG_Z, WOOD, add_box, add_cylinder_z, friction_material, material
 from .meshes import cached_mesh_file
 
 
@@ -67,7 +67,7 @@ def build_wine_bottle(scene, name: str = "wine_bottle", solver_position_iteratio
     neck_volume = np.pi * b.neck_radius ** 2 * (b.height - b.shoulder_top)
     shoulder = _frustum(b.body_radius, b.neck_radius, b.body_top, b.shoulder_top)
     density = b.mass / (body_volume + neck_volume + shoulder.volume)
-    physical = sapien.physx.PhysxMaterial(b.friction, b.friction, 0.0)
+    physical = friction_material(b.friction)
     builder.add_cylinder_collision(sapien.Pose(p=[0, 0, b.body_top / 2]) * ALONG_Z, b.body_radius, b.body_top / 2,
                                    material=physical, density=density)
     neck_half = (b.height - b.shoulder_top) / 2
@@ -183,7 +183,7 @@ def build_grocery(scene, name: str):
     shape = GROCERIES[name]
     builder = scene.create_actor_builder()
     w, d, h = shape.size
-    physical = sapien.physx.PhysxMaterial(GROCERY_FRICTION, GROCERY_FRICTION, 0.0)
+    physical = friction_material(GROCERY_FRICTION)
     cap_r, cap_h = shape.cap
     volume = w * d * h if shape.kind != "can" else np.pi * (w / 2) ** 2 * h
     density = shape.mass / (volume + np.pi * cap_r ** 2 * cap_h)
@@ -193,9 +193,7 @@ def build_grocery(scene, name: str):
         builder.add_cylinder_visual(pose, w / 2, h / 2, material=material(shape.rgb))
         add_cylinder_z(builder, (0, 0, h + 0.0005), w / 2 - 0.003, 0.0005, LID_GREY, collision=False)
     else:
-        pose = sapien.Pose(p=[0, 0, h / 2])
-        builder.add_box_collision(pose, [w / 2, d / 2, h / 2], material=physical, density=density)
-        builder.add_box_visual(pose, [w / 2, d / 2, h / 2], material=material(shape.rgb))
+        add_box(builder, (0, 0, h / 2), [w / 2, d / 2, h / 2], shape.rgb, density=density, friction=physical)
     if cap_h > 0:
         pose = sapien.Pose(p=[0, 0, h + cap_h / 2]) * ALONG_Z
         builder.add_cylinder_collision(pose, cap_r, cap_h / 2, material=physical, density=density)

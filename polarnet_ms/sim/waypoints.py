@@ -7,11 +7,13 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
+from .poses import about_x
+
 # TCP orientations (SAPIEN wxyz). The Panda TCP frame: +z is the approach axis, the fingers
 # close along +-y.
 TOP_DOWN = sapien.Pose(q=[0.0, 1.0, 0.0, 0.0])  # approach straight down (-z world), fingers along world y
 # Horizontal grasp of a bar along x: approach along -y, fingers closing along z (+90 deg about x).
-HORIZONTAL_GRASP = sapien.Pose(q=[np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0])
+HORIZONTAL_GRASP = about_x(np.pi / 2)
 
 
 @dataclass(frozen=True)
@@ -28,10 +30,6 @@ class Waypoint:
     linear: bool = False
     name: str = ""
 
-
-def yaw_pose(p, yaw: float) -> sapien.Pose:
-    """A pose at ``p`` rotated by ``yaw`` radians about world z."""
-    return sapien.Pose(p=np.asarray(p, dtype=np.float64), q=[np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
 
 # The Panda fingertips reach 9.5 mm beyond ManiSkill's TCP (panda_hand_tcp) along the approach axis.
 FINGERTIP_BEYOND_TCP = 0.0095

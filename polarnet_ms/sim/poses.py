@@ -1,0 +1,118 @@
+"""Pose and yaw helpers shared by the scene builders and the tasks' experts.
+
+Poses are ``sapien.Pose`` (quaternions SAPIEN's wxyz; :func:`wxyz` and :func:`xyzw` convert to and
+from scipy's and the dataset's xyzw). Angles are radians; "yaw" is a rotation about world (or task) z.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import sapien
+
+
+# ----- rotations about one axis -----------------------------------------------------------------
+def about_x(angle: float, p=(0.0, 0.0, 0.0)) -> sapien.Pose:
+    """A pose at ``p`` rotated by ``angle`` about its x axis."""
+    return sapien.Pose(p=np.asarray(p, dtype=np.float64), q=[np.cos(angle / 2), np.sin(angle / 2), 0.0, 0.0])
+
+
+def about_y(angle: float, p=(0.0, 0.0, 0.0)) -> sapien.Pose:
+    """A pose at ``p`` rotated by ``angle`` about its y axis."""
+    return sapien.Pose(p=np.asarray(p, dtype=np.float64), q=[np.cos(angle / 2), 0.0, np.sin(angle / 2), 0.0])
+
+
+def about_z(angle: float, p=(0.0, 0.0, 0.0)) -> sapien.Pose:
+    """A pose at ``p`` rotated by ``angle`` about its z axis."""
+    return sapien.Pose(p=np.asarray(p, dtype=np.float64), q=[np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2)])
+
+
+def yaw_pose(p, yaw: float) -> sapien.Pose:
+    """A pose at ``p`` rotated by ``yaw`` radians about world z."""
+    return about_z(yaw, p)
+
+
+# ----- quaternion order and rotation matrices ---------------------------------------------------
+def wxyz(q_xyzw) -> np.ndarray:
+    """A quaternion in SAPIEN's order from one in scipy's (xyzw)."""
+    x, y, z, w = q_xyzw
+    return np.array([w, x, y, z])
+
+
+def xyzw(q_wxyz) -> np.ndarray:
+    """A quaternion in scipy's and the dataset's order (xyzw) from one in SAPIEN's."""
+    w, x, y, z = q_wxyz
+    return np.array([x, y, z, w])
+
+
+def pose_from_matrix(rotation: np.ndarray, p=(0.0, 0.0, 0.0)) -> sapien.Pose:
+    """A pose at ``p`` with the (3, 3) ``rotation``."""
+    from scipy.spatial.transform import Rotation
+
+    return sapien.Pose(p=np.asarray(p, dtype=np.float64), q=wxyz(Rotation.from_matrix(rotation).as_quat()))
+
+
+# ----- poses in the task frame ------------------------------------------------------------------
+def task_local(task_pose: sapien.Pose, xyz, yaw: float = 0.0) -> sapien.Pose:
+    """World pose of a point ``xyz`` (task frame, z = 0 the table top) turned by ``yaw`` about the task's z."""
+    return task_pose * yaw_pose(xyz, yaw)
+
+
+def raised(pose: sapien.Pose, dz: float) -> sapien.Pose:
+    """``pose`` moved ``dz`` metres up world z."""
+    return sapien.Pose(p=pose.p + np.array([0.0, 0.0, dz]), q=pose.q)
+
+
+def yaw_of(pose: sapien.Pose) -> float:
+    """Rotation of ``pose``'s x axis about world z (rad)."""
+    x_axis = pose.to_transformation_matrix()[:3, 0]
+    return float(np.arctan2(x_axis[1], x_axis[0]))
+
+
+def nearest_equivalent(yaw: float, reference: float, period: float = np.pi / 2) -> float:
+    """The yaw equal to ``yaw`` modulo ``period`` closest to ``reference``."""
+    return reference + (yaw - reference + period / 2) % period - period / 2
+
+
+# ----- the Panda's wrist ------------------------------------------------------------------------
+def azimuth(xy) -> float:
+    """Direction of world ``xy`` seen from the robot base (rad)."""
+    from .base_env import ROBOT_BASE  # here: base_env imports this module
+
+    d = np.asarray(xy[:2], dtype=np.float64) - np.asarray(ROBOT_BASE[:2])
+    return float(np.arctan2(d[1], d[0]))
+
+
+def wrist_centred_yaw(yaw: float, tcp_xy, turn: float = 0.0, period: float = np.pi) -> float:
+    """The top-down TCP yaw among ``yaw + k * period`` (equivalent grasps: ``pi`` for a two-finger
+    grasp, less for an object with more rotational symmetry) that keeps the Panda's wrist joint
+    centred while the hand then turns by ``turn`` rad about world z at ``tcp_xy``.
+
+    Top-down, joint 7 is about ``pi/4 - yaw + azimuth`` (azimuth of the TCP seen from the robot
+    base; measured with our IK), so a turn of ``turn`` sweeps it through ``-turn``. The yaw
+    nearest to the one that centres the sweep on 0 keeps joint 7 within ``|turn|/2 + period/2`` of
+    0: inside its +-2.9 rad limits for two-finger turns up to ~2.6 rad.
+    """
+    # The yaw that puts joint 7 at +turn/2; float64 even for a float32 ``yaw`` or ``turn``.
+    best = np.float64(np.pi / 4 + azimuth(tcp_xy)) - turn / 2
+    return float(yaw + period * np.round((best - yaw) / period))
+
+
+# ----- an object in the hand --------------------------------------------------------------------
+def grasping(agent, actor) -> bool:
+    """Whether ``agent``'s gripper holds ``actor`` now."""
+    return bool(agent.is_grasping(actor)[0])
+
+
+def hand_and_object(agent, actor, grasp: sapien.Pose, grasped_at: sapien.Pose | None = None):
+    """(TCP pose, ``actor``'s pose), both world: measured while ``actor`` is held; otherwise (the
+    reset's reachability check, before the grasp) the planned ``grasp`` and the actor at
+    ``grasped_at`` (default: where it is now)."""
+    if grasping(agent, actor):
+        return agent.tcp.pose.sp, actor.pose.sp
+    return grasp, actor.pose.sp if grasped_at is None else grasped_at
+
+
+def pose_in_hand(agent, actor, grasp: sapien.Pose) -> sapien.Pose:
+    """``actor``'s pose in the TCP frame: measured while held, else as ``grasp`` would hold it."""
+    tcp, pose = hand_and_object(agent, actor, grasp)
+    return tcp.inv() * pose
