@@ -4,11 +4,15 @@
 
 Training step: one batch of ``episodes x keysteps`` keysteps (32 by default), 2048 points, forward +
 backward + AdamW, geometry precomputed (as the loader's workers do):
-- ``fp32``: the plain layers (SA tail as Linear -> BatchNorm -> max), float32;
-- ``optimised``: what training runs by default (fused SA tail, projected FP, ``--precision auto``).
+- ``fp32``: the baseline -- the plain layers (SA tail as Linear -> BatchNorm -> max), float32, the
+  system allocator (measured in a child process: the allocator is chosen at process start);
+- ``fp32_tcmalloc``: the same layers and precision under tcmalloc (what the allocator alone gives);
+- ``optimised``: what training runs by default (fused SA tail, projected FP, ``--precision auto``,
+  tcmalloc).
 Geometry: FPS + ball query + 3-NN for one 32-keystep batch (the CPU path of the loader).
-Inference: ``PolarNetPolicy.act`` on a synthetic 4-camera 128x128 keystep, preprocessing included,
-default precision. On CUDA (when present) the same figures and the peak memory, for 8 and 16 episodes.
+Inference: ``PolarNetPolicy.act`` on 4-camera 128x128 keysteps, preprocessing included, default
+precision: real keysteps of ``--dataset`` (a demo_gen task directory), else a synthetic scene (its
+cloud has ~480 points, tiled to 2048, which makes the neighbour searches slower than on real clouds). On CUDA (when present) the same figures and the peak memory, for 8 and 16 episodes.
 ``--json PATH`` writes {"train_step_s": {"fp32", "optimised"}, "geometry_s", "inference_ms", ...}.
 """
 
@@ -16,7 +20,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -83,22 +90,43 @@ def time_train_step(args, device: str, keysteps: int, optimised: bool) -> float:
     return float(np.median(times))
 
 
+def inference_keysteps(dataset: Path | None) -> tuple[list, str, str]:
+    """-> (keysteps, instruction, task): the first episode of ``dataset``, or a synthetic one."""
+    if dataset is None:
+        ep = make_episode(0, res=128)
+    else:
+        from polarnet_ms.data.dataset import DemoDataset
+
+        ep = DemoDataset(dataset)[0]
+    return ep.keysteps, ep.instructions[0], ep.task
+
+
 def time_inference(args, device: str) -> float:
     model = build_polarnet(args.width, args.layers)
     ckpt = Path("/tmp/polarnet_bench.pt")
     cfg = train.TrainConfig(width=args.width, num_layers=args.layers)
-    train.save_checkpoint(ckpt, model.eval(), train.make_optimizer(model, cfg), 0, cfg, ["pick_red_block"], "")
+    keysteps, instruction, task = inference_keysteps(args.dataset)
+    train.save_checkpoint(ckpt, model.eval(), train.make_optimizer(model, cfg), 0, cfg, [task], "")
     policy = PolarNetPolicy.from_checkpoint(str(ckpt), device=device)
-    ep = make_episode(0, res=128)
-    policy.act(ep.keysteps[0], ep.instructions[0], 0)                  # warm-up, text encoded once
+    policy.act(keysteps[0], instruction, 0)                             # warm-up, text encoded once
     times = []
     for i in range(args.iters * 5):
         t0 = time.perf_counter()
-        policy.act(ep.keysteps[i % len(ep.keysteps)], ep.instructions[0], i % 5)
+        policy.act(keysteps[i % len(keysteps)], instruction, i % 5)
         if device == "cuda":
             torch.cuda.synchronize()
         times.append(time.perf_counter() - t0)
     return 1000 * float(np.median(times))
+
+
+def baseline_step(args) -> float:
+    """The fp32 plain-layer step in a child process with the system allocator."""
+    env = dict(os.environ, POLARNET_ALLOCATOR="system")
+    env["LD_PRELOAD"] = " ".join(x for x in env.get("LD_PRELOAD", "").split() if "tcmalloc" not in x)
+    cmd = [sys.executable, __file__, "--baseline-step", "--width", str(args.width), "--layers", str(args.layers),
+           "--episodes", str(args.episodes), "--keysteps", str(args.keysteps), "--iters", str(args.iters)]
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout
+    return float(json.loads(out.strip().splitlines()[-1]))
 
 
 def main() -> None:
@@ -109,8 +137,13 @@ def main() -> None:
     p.add_argument("--keysteps", type=int, default=4, help="keysteps per episode in a training batch")
     p.add_argument("--iters", type=int, default=3)
     p.add_argument("--json", type=Path, help="write the figures here")
+    p.add_argument("--dataset", type=Path, help="real keysteps for the inference figure (e.g. data/demos/open_drawer)")
+    p.add_argument("--baseline-step", action="store_true", help=argparse.SUPPRESS)  # internal: one fp32 step, JSON
     args = p.parse_args()
     n = args.episodes * args.keysteps
+    if args.baseline_step:
+        print(json.dumps(time_train_step(args, "cpu", n, optimised=False)))
+        return
     info = provenance()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, tcmalloc {'on' if tcmalloc_loaded() else 'off'}, "
           f"native bf16 {use_bf16('auto', torch.device('cpu'))}; width {args.width}, {n} keysteps x 2048 points")
@@ -120,10 +153,12 @@ def main() -> None:
     model = build_polarnet(args.width, args.layers)
     result["geometry_s"] = time_geometry(model, synthetic_batch(n, 384, torch.Generator().manual_seed(1)), "cpu")
     print(f"[cpu] geometry (FPS, ball query, 3-NN) for {n} keysteps: {result['geometry_s']:.3f} s")
-    fp32 = time_train_step(args, "cpu", n, optimised=False)
+    fp32 = baseline_step(args)
+    fp32_tcmalloc = time_train_step(args, "cpu", n, optimised=False)
     optimised = time_train_step(args, "cpu", n, optimised=True)
-    result["train_step_s"] = {"fp32": fp32, "optimised": optimised}
-    print(f"[cpu] train step, fp32 baseline {fp32:.2f} s | optimised {optimised:.2f} s | {fp32 / optimised:.1f}x")
+    result["train_step_s"] = {"fp32": fp32, "optimised": optimised, "fp32_tcmalloc": fp32_tcmalloc}
+    print(f"[cpu] train step: fp32 baseline {fp32:.2f} s | fp32 + tcmalloc {fp32_tcmalloc:.2f} s | "
+          f"optimised {optimised:.2f} s | {fp32 / optimised:.1f}x the baseline")
     result["inference_ms"] = time_inference(args, "cpu")
     print(f"[cpu] inference incl. preprocessing: {result['inference_ms']:.1f} ms/keystep (median)")
     if torch.cuda.is_available():
