@@ -17,9 +17,14 @@ mesa_version() {  # prints the installed mesa-vulkan-drivers version, or nothing
 system_packages() {
   local codename; codename=$(. /etc/os-release && echo "${VERSION_CODENAME:-}")
   # tcmalloc keeps PyTorch's large CPU buffers between training steps (polarnet_ms/allocator.py);
-  # Debian 13 renamed the package in its 64-bit time_t transition.
-  local tcmalloc=libtcmalloc-minimal4t64
-  [ "$codename" = "bookworm" ] && tcmalloc=libtcmalloc-minimal4
+  # Debian 13 renamed the package in its 64-bit time_t transition (libtcmalloc-minimal4t64).
+  local tcmalloc=libtcmalloc-minimal4
+  if [ "$codename" != "bookworm" ]; then
+    tcmalloc=libtcmalloc-minimal4t64
+    if ! apt-cache show "$tcmalloc" >/dev/null 2>&1 && apt-cache show libtcmalloc-minimal4 >/dev/null 2>&1; then
+      tcmalloc=libtcmalloc-minimal4
+    fi
+  fi
   local pkgs="mesa-vulkan-drivers libvulkan1 libusb-1.0-0 libegl1 libgl1 $tcmalloc"
   local missing=""
   for p in $pkgs; do
