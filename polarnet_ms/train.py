@@ -209,13 +209,18 @@ def validation_batches(episodes: list[tuple[Path, int]], text: dict, cfg: TrainC
     return [collate([samples[i:i + max_keysteps]]) for i in range(0, len(samples), max_keysteps)]
 
 
+def action_errors(pos: torch.Tensor, quat: torch.Tensor, opened: torch.Tensor, target: torch.Tensor) -> dict[str, torch.Tensor]:
+    """pos (B, 3) m, quat (B, 4) xyzw, opened (B,) 0/1, target (B, 8) -> per keystep: position error (cm),
+    rotation error (degrees, geodesic, sign-symmetric), open state correct (0/1)."""
+    err = (pos.float() - target[:, :3]).norm(dim=-1) * 100
+    dot = (F.normalize(quat.float(), dim=-1) * F.normalize(target[:, 3:7], dim=-1)).sum(-1).abs().clamp(max=1.0)
+    return {"pos_cm": err, "rot_deg": torch.rad2deg(2 * torch.acos(dot)),
+            "open_acc": (opened.float() == target[:, 7]).float()}
+
+
 def prediction_errors(out: dict, target: torch.Tensor) -> dict[str, torch.Tensor]:
-    """Per keystep: position error (cm), rotation error (degrees, geodesic, sign-symmetric), open correct."""
-    pos = (out["pos"].float() - target[:, :3]).norm(dim=-1) * 100
-    dot = (F.normalize(out["quat"].float(), dim=-1) * target[:, 3:7]).sum(-1).abs().clamp(max=1.0)
-    rot = torch.rad2deg(2 * torch.acos(dot))
-    opened = ((out["open_logit"].float() > 0).float() == target[:, 7]).float()
-    return {"pos_cm": pos, "rot_deg": rot, "open_acc": opened}
+    """:func:`action_errors` of the network's output (open = positive logit)."""
+    return action_errors(out["pos"], out["quat"], out["open_logit"] > 0, target)
 
 
 @torch.no_grad()

@@ -47,25 +47,28 @@ def plot(curves: dict, path: Path, title: str) -> None:
 
 
 def heldout_errors(ckpt: Path, heldout: Path) -> dict:
+    import torch
+
     from polarnet_ms.data.dataset import DemoDataset
     from polarnet_ms.policy import PolarNetPolicy
+    from polarnet_ms.train import action_errors
 
     policy = PolarNetPolicy.from_checkpoint(str(ckpt))
     ds = DemoDataset(heldout)
-    pos, rot, opened = [], [], []
+    preds, targets = [], []
     for i in range(len(ds)):
         ep = ds[i]
-        targets = ep.actions()
-        for k, target in enumerate(targets):
-            pred = policy.act(ep.keysteps[k], ep.instructions[0], k, task=ep.task)
-            pos.append(np.linalg.norm(pred[:3] - target[:3]) * 100)
-            dot = abs(float(np.dot(pred[3:7], target[3:7]) / np.linalg.norm(target[3:7])))
-            rot.append(np.degrees(2 * np.arccos(min(1.0, dot))))
-            opened.append(pred[7] == target[7])
-    return dict(episodes=len(ds), keysteps=len(pos),
-                position_cm=dict(mean=float(np.mean(pos)), median=float(np.median(pos)), p90=float(np.percentile(pos, 90))),
-                rotation_deg=dict(mean=float(np.mean(rot)), median=float(np.median(rot)), p90=float(np.percentile(rot, 90))),
-                open_accuracy=float(np.mean(opened)))
+        for k, target in enumerate(ep.actions()):
+            preds.append(policy.act(ep.keysteps[k], ep.instructions[0], k, task=ep.task))
+            targets.append(target)
+    p, t = torch.tensor(np.array(preds)), torch.tensor(np.array(targets))
+    errs = {k: v.numpy() for k, v in action_errors(p[:, :3], p[:, 3:7], p[:, 7], t).items()}
+
+    def stats(x):
+        return dict(mean=float(np.mean(x)), median=float(np.median(x)), p90=float(np.percentile(x, 90)))
+
+    return dict(episodes=len(ds), keysteps=len(preds), position_cm=stats(errs["pos_cm"]),
+                rotation_deg=stats(errs["rot_deg"]), open_accuracy=float(np.mean(errs["open_acc"])))
 
 
 def main() -> None:
