@@ -431,7 +431,8 @@ def train(cfg: TrainConfig) -> dict:
                 save_checkpoint(out / f"step_{step}.pt", model, optimizer, step, cfg, tasks, cfg.text_encoder_path, wall)
     if writer is not None:
         writer.close()
-    result = {"checkpoint": str(ckpt_path), "step": step, "precision": "bf16" if bf16 else "fp32", "world_size": world}
+    result = {"checkpoint": str(ckpt_path), "step": step, "precision": "bf16" if bf16 else "fp32", "world_size": world,
+              "rank": rank}
     if world > 1:
         result["ranks_in_sync"] = ranks_in_sync(model)
         _barrier(world)
@@ -490,11 +491,18 @@ FLAG_HELP = {
 }
 
 
+def print_line(text: str) -> None:
+    """One line in one write(2): under torchrun every rank shares stdout, and a pipe keeps a single write
+    of up to PIPE_BUF (4 KiB) bytes whole, where print() may split it and interleave the ranks' lines."""
+    sys.stdout.flush()
+    os.write(sys.stdout.fileno(), (text + "\n").encode())
+
+
 def main(argv: list[str] | None = None) -> int:
     from polarnet_ms.cli import run_command
 
     cfg = parse_args(argv)
-    return run_command(lambda: print(json.dumps(train(cfg))), (TrainError, CacheError, DatasetError, CheckpointError),
+    return run_command(lambda: print_line(json.dumps(train(cfg))), (TrainError, CacheError, DatasetError, CheckpointError),
                        "the last checkpoint is kept; add --resume to go on from it")
 
 
