@@ -55,7 +55,9 @@ class TrainError(Exception):
 
 
 # Named recipes. cpu2h: PolarNet at the paper's size, on a 2-core CPU in about two hours.
-PRESETS = {"cpu2h": dict(num_steps=1800, warmup_steps=100, save_every=100, log_every=10)}
+# Named CPU recipes, sized by wall budget at ~4.5 s per step on 2 cores (width 64, 8 episodes per step).
+PRESETS = {"cpu2h": dict(num_steps=1800, warmup_steps=100, save_every=100, log_every=10),   # one task
+           "cpu4h": dict(num_steps=3000, warmup_steps=100, save_every=100, log_every=10)}   # several tasks
 
 
 @dataclass
@@ -98,7 +100,7 @@ class TrainConfig:
     save_every: int = 2000
     log_every: int = 50
     resume: bool = False
-    preset: str = ""              # "" | cpu2h: a named recipe (PRESETS); explicit flags override it
+    preset: str = ""              # "" | cpu2h | cpu4h: a named recipe (PRESETS); explicit flags override it
 
     def pointcloud(self) -> PointCloudConfig:
         return PointCloudConfig(tuple(self.cameras), self.use_rgb, self.use_normal, self.use_height,
@@ -487,7 +489,7 @@ FLAG_HELP = {
     "device": "auto | cpu | cuda", "precision": "auto = bf16 autocast on CUDA and on CPUs with native bf16",
     "num_workers": "data-loader worker processes", "precompute_geometry": "sampling/grouping indices in the loader",
     "save_every": "steps between checkpoints (last.pt and step_<N>.pt)", "log_every": "steps between TensorBoard logs",
-    "resume": "continue from OUT/last.pt", "preset": "named recipe; cpu2h = " + str(PRESETS["cpu2h"]),
+    "resume": "continue from OUT/last.pt", "preset": "named recipe: " + "; ".join(f"{k} = {v}" for k, v in PRESETS.items()),
 }
 
 
