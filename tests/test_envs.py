@@ -142,3 +142,26 @@ def test_several_scenes_per_env_are_refused():
 
     with pytest.raises(ValueError, match="num_envs=1"):
         gym.make(task_defs.env_id("open_drawer"), num_envs=2, obs_mode="state")
+
+
+def test_push_buttons_press_thresholds(make_env):
+    """The cap barely sags under its own weight, a 0.5 mm press is not a press, a 1.5 mm one is."""
+    from polarnet_ms.sim.builders import Button
+
+    env = make_env("push_buttons")
+    env.reset(seed=3, options={"variation": 0})    # variation 0: one target button
+    task = env.unwrapped
+    joint = task.buttons[0].articulation.active_joints[0]
+    sag = Button.REST - float(task.buttons[0].articulation.get_qpos()[0, 0])
+    assert 0.0 <= sag < 1e-4, sag
+    settled = float(task.buttons[0].articulation.get_qpos()[0, 0])
+    try:
+        for depth, pressed in ((0.0005, False), (0.0015, True)):
+            joint.set_drive_target(Button.REST - depth)
+            for _ in range(200):
+                task.scene.step()
+            moved = settled - float(task.buttons[0].articulation.get_qpos()[0, 0])
+            assert abs(moved - depth) < 2e-4, (depth, moved)
+            assert bool(task.evaluate()["success"][0]) is pressed, depth
+    finally:
+        joint.set_drive_target(Button.REST)         # the env is shared by the session's other tests

@@ -204,6 +204,8 @@ class RLBenchEnv(BaseEnv):
                 self.reset_feasible = True
                 break
         self._settle()
+        if self.success_condition is not None:
+            self.success_condition.start()  # baselines after settling: a sagging spring is not a press
 
     def _kinematics(self) -> PandaKinematics:
         if getattr(self, "_kin", None) is None or self._kin.robot is not self.agent.robot:

@@ -163,6 +163,9 @@ class Button:
     CAP_TOP_AT_ZERO = 0.023
 
 
+BUTTON_STIFFNESS = 6000.0  # N/m, the cap's spring
+
+
 def build_button(scene, name: str, base_size=(0.10, 0.10, 0.021), cap_radius=0.028,
                  cap_rgb=(1.0, 0.0, 0.0)) -> Button:
     b = scene.create_articulation_builder()
@@ -180,7 +183,9 @@ def build_button(scene, name: str, base_size=(0.10, 0.10, 0.021), cap_radius=0.0
     add_cylinder_z(cap, (0, 0, -cap_half), cap_radius, cap_half, cap_rgb)
     articulation = b.build(name=name, fix_root_link=True)
     joint = articulation.active_joints[0]
-    joint.set_drive_properties(stiffness=300.0, damping=10.0, force_limit=250.0)
+    # Stiff enough that gravity sags the ~30 g cap by 0.05 mm (m g / k), far below the 1 mm press
+    # threshold; damped near critically (2 sqrt(k m) ~ 27 N s/m).
+    joint.set_drive_properties(stiffness=BUTTON_STIFFNESS, damping=25.0, force_limit=250.0)
     joint.set_drive_target(Button.REST)
     links = {link.name: link for link in articulation.links}
     return Button(articulation, links[f"{name}_base"], links[f"{name}_cap"])

@@ -1,7 +1,8 @@
 """Success conditions with RLBench's semantics (`rlbench/backend/conditions.py`), as small reusable objects.
 
-A condition is built in a task's ``init_episode`` (so it can remember initial joint values) and
-called with no arguments; it returns whether it holds now. Stateful sets (ordered) keep their
+A condition is built in a task's ``init_episode`` and called with no arguments; it returns whether it
+holds now. Conditions that compare with the initial state (joint values) take it in ``start()``, which
+the environment calls once the scene has settled after the reset, before the first action. Stateful sets (ordered) keep their
 progress for the episode, as RLBench's ``ConditionSet(order_matters=True)`` does.
 """
 
@@ -18,6 +19,9 @@ from .poses import grasping
 
 
 class Condition:
+    def start(self) -> None:
+        """The scene has settled and the episode begins: remember what "initially" means."""
+
     def __call__(self) -> bool:
         raise NotImplementedError
 
@@ -27,6 +31,9 @@ class JointMoved(Condition):
 
     def __init__(self, articulation, joint_index: int, threshold: float):
         self.articulation, self.joint_index, self.threshold = articulation, joint_index, threshold
+        self.start()
+
+    def start(self) -> None:
         self.initial = self._q()
 
     def _q(self) -> float:
@@ -111,6 +118,11 @@ class ConditionSet(Condition):
         self.conditions, self.order_matters = conditions, order_matters
         self.credited = 0
 
+    def start(self) -> None:
+        for c in self.conditions:
+            c.start()
+        self.credited = 0
+
     def __call__(self) -> bool:
         if not self.order_matters:
             return all(c() for c in self.conditions)
@@ -124,6 +136,10 @@ class AnyOf(Condition):
 
     def __init__(self, conditions: list[Condition]):
         self.conditions = conditions
+
+    def start(self) -> None:
+        for c in self.conditions:
+            c.start()
 
     def __call__(self) -> bool:
         return any(c() for c in self.conditions)
