@@ -1,9 +1,8 @@
 """sweep_to_dustpan_of_size — pick up a broom and sweep five pieces of dirt into the tall or the short dustpan.
 
 Variations (2, RLBench order): 0 tall, 1 short (the dustpan the dirt must end up in).
-Randomisation: none inside the task; whole-task yaw +-pi, re-drawn (as RLBench's SpawnBoundary
-does) while the task's rotated bounding box does not fit the workspace: it fits only within ~12 deg
-of yaw 0 or pi.
+Randomisation: none inside the task; whole-task yaw +-pi, re-drawn while the task's rotated bounding
+box does not fit the workspace (as for every task): this one fits only within ~12 deg of yaw 0 or pi.
 Scene (RLBench's model, re-drawn at its sizes): five dynamic 1 cm dirt cubes (2 g, (0.46, 0.31,
 0.31)) dropped from 2.5 cm onto the table at (0.05, -0.05), (0.025, 0), (0, -0.05), (0.05, 0),
 (0, -0.075); a dynamic 5 kg 0.1 x 0.1 x 0.5 m broom holder at (-0.175, 0.376) with a 0.65 m broom
@@ -41,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
-from polarnet_ms.sim.base_env import ROBOT_BASE, WORKSPACE_X, WORKSPACE_Y, RLBenchEnv, register_task
+from polarnet_ms.sim.base_env import ROBOT_BASE, RLBenchEnv, register_task
 from polarnet_ms.sim.blocks import build_box_actor, sensor_box
 from polarnet_ms.sim.builders import add_box, half_extents
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn
@@ -66,7 +65,6 @@ BROOM_AT_REST = (HOLDER_XY[0], HOLDER_XY[1] - HOLDER_SIZE[1] / 2 - HANDLE_WIDTH 
 GRASP_XY = (BROOM_AT_REST[0], BROOM_AT_REST[1] + HEAD_BEHIND)  # task frame, where the hand takes the handle
 HEAD_CLEARANCE = 0.003                                 # the head's lowest edge above the table while sweeping
 WRIST_FLIP = np.deg2rad(-15.0)  # see hand_x_up
-YAW_DRAWS = 100                  # RLBench's SpawnBoundary.MAX_SAMPLES
 # Per variation: RLBench's hand path (task x, y) and the head's extra height at each point.
 SWEEPS = [[(-0.02, 0.235, 0.0), (-0.02, 0.235, 0.0), (-0.02, -0.115, 0.0)],
           [(-0.007, -0.041, 0.06), (-0.007, -0.041, 0.0), (-0.007, 0.30, 0.0)]]
@@ -151,20 +149,6 @@ class SweepToDustpanOfSize(RLBenchEnv):
     task_name = "sweep_to_dustpan_of_size"
     variation_count = 2
     task_bounds = ((-0.305, 0.135), (-0.41, 0.426))  # the broom's head at rest, the dustpans, the holder
-
-    def _sample_task_pose(self, rng):
-        """RLBench's SpawnBoundary re-draws the yaw while the task's rotated bounding box does not
-        fit inside the workspace (up to 100 draws; RLBench then retries the episode, we keep the
-        last draw, pinned as the base env pins it); this task's box (0.44 x 0.84 m) fits the
-        0.65 x 0.91 m workspace only within ~12 deg of yaw 0 or pi."""
-        corners = np.array([[x, y, 0.0] for x in self.task_bounds[0] for y in self.task_bounds[1]])
-        for _ in range(YAW_DRAWS):
-            pose = super()._sample_task_pose(rng)
-            xy = (corners @ pose.to_transformation_matrix()[:3, :3].T + pose.p)[:, :2]
-            if (xy[:, 0].min() >= WORKSPACE_X[0] and xy[:, 0].max() <= WORKSPACE_X[1]
-                    and xy[:, 1].min() >= WORKSPACE_Y[0] and xy[:, 1].max() <= WORKSPACE_Y[1]):
-                break
-        return pose
 
     def load_task(self):
         self.dirt = [build_box_actor(self.scene, f"dirt{k}", (DIRT_EDGE,) * 3, DIRT_RGB, DIRT_MASS,

@@ -165,3 +165,28 @@ def test_push_buttons_press_thresholds(make_env):
             assert bool(task.evaluate()["success"][0]) is pressed, depth
     finally:
         joint.set_drive_target(Button.REST)         # the env is shared by the session's other tests
+
+
+@pytest.mark.parametrize("task", ["push_buttons", "sweep_to_dustpan_of_size"])
+def test_whole_task_placement_keeps_the_rotated_footprint_in_the_workspace(make_env, task):
+    """RLBench's SpawnBoundary: the yaw is re-drawn until the rotated footprint fits the workspace."""
+    from polarnet_ms.sim import base_env
+
+    env = make_env(task).unwrapped
+    (x0, x1), (y0, y1) = env.task_bounds
+    corners = np.array([[x, y, 0.0] for x in (x0, x1) for y in (y0, y1)])
+    yaws = []
+    for seed in range(300):
+        pose, fits = env._sample_task_pose(np.random.default_rng(seed))
+        world = corners @ pose.to_transformation_matrix()[:3, :3].T + pose.p
+        assert fits
+        assert world[:, 0].min() >= base_env.WORKSPACE_X[0] - 1e-9 and world[:, 0].max() <= base_env.WORKSPACE_X[1] + 1e-9
+        assert world[:, 1].min() >= base_env.WORKSPACE_Y[0] - 1e-9 and world[:, 1].max() <= base_env.WORKSPACE_Y[1] + 1e-9
+        yaws.append(2 * np.arctan2(pose.q[3], pose.q[0]))
+    assert np.ptp(np.cos(yaws)) > 1.0              # both orientations that fit occur (about yaw 0 and pi)
+
+
+def test_a_footprint_wider_than_the_workspace_fails_the_placement(make_env, monkeypatch):
+    env = make_env("open_drawer").unwrapped
+    monkeypatch.setattr(env, "task_bounds", ((-1.0, 1.0), (-1.0, 1.0)))
+    assert env._sample_task_pose(np.random.default_rng(0))[1] is False

@@ -64,6 +64,7 @@ WRIST_MOUNT = sapien.Pose(p=[0.0465, -0.02, 0.036], q=[0.0, 0.70710678, 0.0, 0.7
     np.deg2rad(WRIST_TILT_DEG))
 SETTLE_STEPS = 10           # RLBench STEPS_BEFORE_EPISODE_START, in control steps of 0.05 s
 PLACEMENT_TRIES = 40        # RLBench retries init_episode up to 40 times on reset
+YAW_DRAWS = 100             # RLBench's SpawnBoundary.MAX_SAMPLES: draws for one placement
 
 
 MAX_EPISODE_STEPS = 10_000  # control steps; evaluation caps episodes by keysteps, not steps
@@ -197,9 +198,9 @@ class RLBenchEnv(BaseEnv):
         # last placement is kept and flagged, so callers record it (reason "reset_infeasible").
         self.reset_feasible = False
         for self.placement_attempts in range(1, PLACEMENT_TRIES + 1):
-            self.task_pose = self._sample_task_pose(rng)
+            self.task_pose, fits = self._sample_task_pose(rng)
             self.success_condition = self.init_episode(self.variation, rng)
-            if waypoints_reachable(self._kinematics(), REST_QPOS, self.expert(), check_rng,
+            if fits and waypoints_reachable(self._kinematics(), REST_QPOS, self.expert(), check_rng,
                                    self.feasibility_joint_margin, self.feasibility_reach_margin):
                 self.reset_feasible = True
                 break
@@ -216,17 +217,28 @@ class RLBenchEnv(BaseEnv):
         for _ in range(SETTLE_STEPS * self._sim_steps_per_control):
             self.scene.step()
 
-    def _sample_task_pose(self, rng: np.random.Generator) -> sapien.Pose:
-        """Uniform yaw in ``base_rotation_bounds``; uniform (x, y) keeping the rotated footprint in the workspace."""
-        yaw = rng.uniform(*self.base_rotation_bounds)
+    def _sample_task_pose(self, rng: np.random.Generator) -> tuple[sapien.Pose, bool]:
+        """RLBench's SpawnBoundary for the whole task -> (pose, whether the footprint fits).
+
+        The yaw is uniform in ``base_rotation_bounds``, re-drawn (up to YAW_DRAWS times) while the task's
+        footprint ``task_bounds`` rotated by it is wider or deeper than the workspace; then (x, y) is
+        uniform over the positions that keep the rotated footprint inside. When no draw fits, the last
+        one is kept, pushed against the workspace's low edges, and the placement counts as failed.
+        """
         (x0, x1), (y0, y1) = self.task_bounds
         corners = np.array([[x0, y0], [x0, y1], [x1, y0], [x1, y1]])
-        c, s = np.cos(yaw), np.sin(yaw)
-        rotated = corners @ np.array([[c, s], [-s, c]])
-        lo, hi = rotated.min(axis=0), rotated.max(axis=0)
+        room = np.array([WORKSPACE_X[1] - WORKSPACE_X[0], WORKSPACE_Y[1] - WORKSPACE_Y[0]])
+        for _ in range(YAW_DRAWS):
+            yaw = rng.uniform(*self.base_rotation_bounds)
+            c, s = np.cos(yaw), np.sin(yaw)
+            rotated = corners @ np.array([[c, s], [-s, c]])
+            lo, hi = rotated.min(axis=0), rotated.max(axis=0)
+            fits = bool(np.all(hi - lo <= room))
+            if fits:
+                break
         x = rng.uniform(WORKSPACE_X[0] - lo[0], max(WORKSPACE_X[0] - lo[0], WORKSPACE_X[1] - hi[0]))
         y = rng.uniform(WORKSPACE_Y[0] - lo[1], max(WORKSPACE_Y[0] - lo[1], WORKSPACE_Y[1] - hi[1]))
-        return yaw_pose([x, y, TABLE_TOP_Z], yaw)
+        return yaw_pose([x, y, TABLE_TOP_Z], yaw), fits
 
     def evaluate(self) -> dict:
         ok = bool(self.success_condition()) if self.success_condition is not None else False
