@@ -34,9 +34,9 @@ our design at RLBench's slot positions and plate sizes (its visual meshes are no
 import numpy as np
 import sapien
 
-from polarnet_ms.sim.base_env import ROBOT_BASE, RLBenchEnv, register_task
+from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
-from polarnet_ms.sim.poses import about_x, grasping, pose_from_matrix, task_local
+from polarnet_ms.sim.poses import about_x, azimuth, grasping, pose_from_matrix, task_local
 from polarnet_ms.sim.shelves import BOTTLE, RACK, build_wine_bottle, build_wine_rack
 from polarnet_ms.sim.waypoints import Waypoint
 
@@ -66,8 +66,7 @@ APPROACH_TURN = np.deg2rad(20.0)
 
 def side_grasp(neck) -> sapien.Pose:
     """World TCP rotation for a horizontal grasp of the neck at world ``neck`` (3,), bottom down."""
-    radial = np.asarray(neck[:2]) - np.asarray(ROBOT_BASE[:2])
-    heading = np.arctan2(radial[1], radial[0]) + APPROACH_TURN
+    heading = azimuth(neck) + APPROACH_TURN
     return hand_along((np.cos(heading), np.sin(heading), 0.0), (0.0, 0.0, -1.0))
 
 

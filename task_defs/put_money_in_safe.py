@@ -38,7 +38,7 @@ from polarnet_ms.sim.blocks import build_gripped_bar
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
 from polarnet_ms.sim.lamp_and_safe import (MONEY_FRICTION, MONEY_MASS, MONEY_RGB, MONEY_SIZE, MONEY_SOLVER_ITERATIONS,
                                            SAFE, build_safe, pitched_grasp)
-from polarnet_ms.sim.poses import about_z, task_local, yaw_pose
+from polarnet_ms.sim.poses import about_z, azimuth, nearest_equivalent, task_local, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary
 from polarnet_ms.sim.waypoints import Waypoint
 
@@ -115,8 +115,9 @@ class PutMoneyInSafe(RLBenchEnv):
         centre line, away from the side its wide end points to."""
         safe = self.safe.pose.sp
         inward = safe.to_transformation_matrix()[:3, 0]
-        radial = (safe * sapien.Pose(p=[SAFE.interior_centre_x, 0.0, 0.0])).p[:2] - np.asarray(ROBOT_BASE[:2])
-        off = np.arctan2(radial[0] * inward[1] - radial[1] * inward[0], radial @ inward[:2])
+        # the inward axis's angle from the robot base's line of sight to the interior, in [-pi, pi)
+        sight = azimuth((safe * sapien.Pose(p=[SAFE.interior_centre_x, 0.0, 0.0])).p)
+        off = nearest_equivalent(np.arctan2(inward[1], inward[0]) - sight, 0.0, 2 * np.pi)
         skew = float(np.clip((OFF_RADIAL if off >= 0 else -OFF_RADIAL) - off, -MAX_SKEW, MAX_SKEW))
         heading = about_z(skew).to_transformation_matrix()[:3, :3] @ inward
         half_depth = MONEY_SIZE[0] / 2 * np.cos(skew) + MONEY_SIZE[1] / 2 * abs(np.sin(skew))   # along the safe's x

@@ -40,11 +40,11 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
-from polarnet_ms.sim.base_env import ROBOT_BASE, RLBenchEnv, register_task
+from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.blocks import build_box_actor, sensor_box
 from polarnet_ms.sim.builders import add_box, half_extents
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn
-from polarnet_ms.sim.poses import about_x, pose_from_matrix, pose_in_hand, task_local
+from polarnet_ms.sim.poses import about_x, azimuth, pose_from_matrix, pose_in_hand, task_local
 from polarnet_ms.sim.waypoints import Waypoint
 
 DIRT_EDGE, DIRT_MASS, DIRT_RGB, DIRT_DROP_Z = 0.01, 0.002, (0.46, 0.31, 0.31), 0.025
@@ -102,8 +102,7 @@ def hand_x_up(task_pose: sapien.Pose) -> bool:
     2.5-2.9 rad (its limit is 2.9) once it turns 20 deg or more clockwise, where the other hand
     keeps it within ~1 rad of 0; WRIST_FLIP is the turn where we switch."""
     approach = task_pose.to_transformation_matrix()[:2, 1]
-    radial = (task_pose * sapien.Pose(p=[*GRASP_XY, 0.0])).p[:2] - np.asarray(ROBOT_BASE[:2])
-    turn = np.arctan2(approach[1], approach[0]) - np.arctan2(radial[1], radial[0])
+    turn = np.arctan2(approach[1], approach[0]) - azimuth((task_pose * sapien.Pose(p=[*GRASP_XY, 0.0])).p)
     return (turn + np.pi) % (2 * np.pi) - np.pi > WRIST_FLIP
 
 
