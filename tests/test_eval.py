@@ -35,7 +35,7 @@ def expert_run(tmp_path_factory):
     return out
 
 
-def test_expert_beats_noop_on_every_task(expert_run, tmp_path):
+def test_expert_beats_noop_on_every_task(expert_run, tmp_path, capsys):
     run = mtmv("--ckpt", "noop", "--episodes", 4, "--workers", 2, "--out", tmp_path / "noop")
     assert run.returncode == 0, run.stderr[-3000:]
     expert, noop = per_task(expert_run), per_task(tmp_path / "noop")
@@ -50,6 +50,15 @@ def test_expert_beats_noop_on_every_task(expert_run, tmp_path):
     assert report["run"]["provenance"]["versions"]["sapien"] == "3.0.3"
     lo, hi = report["per_task"]["open_drawer"]["ci95"]
     assert 0.0 <= lo <= report["per_task"]["open_drawer"]["success_rate"] <= hi <= 1.0
+    from eval import compare
+
+    assert compare.main([str(expert_run), str(tmp_path / "noop"), "--labels", "expert,noop"]) == 0
+    table = capsys.readouterr().out.splitlines()
+    assert table[0] == "| task | expert | noop |" and len(table) == 2 + len(task_defs.TASKS) + 1
+    drawer = next(line for line in table if line.startswith("| open_drawer |"))
+    assert drawer.endswith(f"| 0 % (0/4); max_steps 4 |") and drawer.count("/4)") == 2
+    assert compare.main([str(tmp_path / "missing")]) == 2
+    assert "report.json not found" in capsys.readouterr().err
 
 
 def test_resumed_run_gives_the_same_report(expert_run, tmp_path):
