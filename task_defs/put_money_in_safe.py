@@ -10,8 +10,9 @@ stack of notes (13.6 x 6.6 x 3.2 cm, 0.5 kg) lies on the top.
 Success: nothing grasped AND the money overlaps the chosen shelf's detector (0.20 x 0.20 m, 1 cm
 high, on the shelf surface, centred in the safe).
 Expert (6 waypoints; RLBench has 5): 10 cm back along the approach from the grasp, open; the
-grasp, close (linear, ignore_collisions); lift 10 cm (linear, ignore_collisions); a transit 6 cm
-above the safe's top in front of it; straight down to in front of the chosen shelf, the notes 2 cm
+grasp, close (linear, ignore_collisions); lift 10 cm (linear, ignore_collisions); a straight transit
+to 6 cm above the safe's top in front of it (linear: a joint-space move there can end on a branch,
+shoulder near its limit, from which the descent has no continuous IK); straight down to in front of the chosen shelf, the notes 2 cm
 outside the front and 1.5 cm above their drop (linear); straight in onto the shelf, the notes 5 mm
 above it and their near end 2.5 cm inside the front, open (linear, ignore_collisions). The hand
 approaches along the notes' length, pitched 30 deg down, fingers closing across their width 2.5 cm
@@ -143,6 +144,6 @@ class PutMoneyInSafe(RLBenchEnv):
         put = pitched_grasp(drop, heading, PITCH)
         in_front = drop - back_off * heading + IN_FRONT_RAISE * up
         transit = np.array([in_front[0], in_front[1], self.task_pose.p[2] + TRANSIT_Z])
-        yield Waypoint(sapien.Pose(transit, put.q), name="transit")
+        yield Waypoint(sapien.Pose(transit, put.q), linear=True, name="transit")
         yield Waypoint(sapien.Pose(in_front, put.q), linear=True, name="in_front_of_shelf")
         yield Waypoint(put, gripper=1.0, ignore_collisions=True, linear=True, name="on_shelf")

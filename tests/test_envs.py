@@ -10,15 +10,14 @@ import task_defs
 
 
 @pytest.mark.parametrize("task", SIM_TASKS)
-def test_gymnasium_env_checker(task):
+def test_gymnasium_env_checker(make_env, task):
     from gymnasium.utils.env_checker import check_env
     from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
 
-    env = CPUGymWrapper(task_defs.task_class(task)(obs_mode="state", sim_backend="physx_cpu"))
+    env = CPUGymWrapper(make_env(task).unwrapped)  # the session's env: later tests reset it anyway
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         check_env(env, skip_render_check=True)
-    env.close()
 
 
 @pytest.mark.parametrize("task", SIM_TASKS)

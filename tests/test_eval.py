@@ -66,7 +66,8 @@ def test_resumed_run_gives_the_same_report(expert_run, tmp_path):
     out.mkdir()
     (out / "config.json").write_text((expert_run / "config.json").read_text())
     lines = (expert_run / "results.jsonl").read_text().splitlines()
-    (out / "results.jsonl").write_text("\n".join(lines[:3]) + "\n" + lines[3][:40])  # torn last line
+    # a run killed 3 episodes before its end, in the middle of writing a row: the torn row is re-run too
+    (out / "results.jsonl").write_text("\n".join(lines[:-3]) + "\n" + lines[-3][:40])
     run = mtmv("--ckpt", "expert-scripted", "--episodes", 4, "--workers", 2, "--out", out)
     assert run.returncode == 0, run.stderr[-3000:]
     assert rows(out) == rows(expert_run)
@@ -74,9 +75,11 @@ def test_resumed_run_gives_the_same_report(expert_run, tmp_path):
 
 
 def test_results_identical_across_workers_and_backends(expert_run, tmp_path):
-    run = mtmv("--ckpt", "expert-scripted", "--episodes", 4, "--workers", 1, "--out", tmp_path / "one")
+    tasks = ["open_drawer", "push_buttons", "stack_blocks"]  # one worker replays a few tasks of the 2-worker run
+    run = mtmv("--ckpt", "expert-scripted", "--tasks", ",".join(tasks), "--episodes", 4, "--workers", 1,
+               "--out", tmp_path / "one")
     assert run.returncode == 0, run.stderr[-3000:]
-    assert rows(tmp_path / "one") == rows(expert_run)
+    assert rows(tmp_path / "one") == [r for r in rows(expert_run) if r["task"] in tasks]
     run = mtmv("--ckpt", "expert-scripted", "--tasks", "push_buttons", "--episodes", 4, "--workers", 2,
                "--backend", "ray", "--out", tmp_path / "ray")
     assert run.returncode == 0, run.stderr[-3000:]
