@@ -10,14 +10,15 @@ import task_defs
 
 
 @pytest.mark.parametrize("task", SIM_TASKS)
-def test_gymnasium_env_checker(make_env, task):
+def test_gymnasium_env_checker(task):
     from gymnasium.utils.env_checker import check_env
     from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
 
-    env = CPUGymWrapper(make_env(task).unwrapped)  # the session's env: later tests reset it anyway
+    env = CPUGymWrapper(task_defs.task_class(task)(obs_mode="state", sim_backend="physx_cpu"))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         check_env(env, skip_render_check=True)
+    env.close()
 
 
 @pytest.mark.parametrize("task", SIM_TASKS)
