@@ -1,7 +1,7 @@
 """Success rate along a training run: evaluate its step_<N>.pt checkpoints with eval.mtmv, then plot.
 
     .venv/bin/python scripts/training_curve.py --run runs/od --tasks open_drawer --episodes 25 \
-        --png docs/results/open_drawer.png [--every 300] [--collisions check] [--workers 2]
+        --png docs/results/open_drawer.png [--every 300 | --steps 300,500] [--collisions check] [--workers 2]
 
 Each checkpoint is evaluated once into RUN/eval/step_<N>-<collisions>/ (the evaluator resumes an
 interrupted one); the same test seeds for every checkpoint. The plot shows success per task against
@@ -23,9 +23,10 @@ import numpy as np
 import torch
 
 
-def checkpoints(run: Path, every: int) -> list[tuple[int, Path]]:
+def checkpoints(run: Path, every: int, steps: set[int]) -> list[tuple[int, Path]]:
+    """The run's step_<N>.pt whose N is in ``steps`` (when given), else a multiple of ``every``."""
     found = sorted((int(m.group(1)), p) for p in run.glob("step_*.pt") if (m := re.fullmatch(r"step_(\d+)\.pt", p.name)))
-    return [(s, p) for s, p in found if s % every == 0]
+    return [(s, p) for s, p in found if (s in steps if steps else s % every == 0)]
 
 
 def tb_wall_clock(run: Path) -> dict[int, float]:
@@ -98,6 +99,7 @@ def main() -> None:
     p.add_argument("--tasks", required=True, help="comma-separated tasks to evaluate")
     p.add_argument("--episodes", type=int, default=25)
     p.add_argument("--every", type=int, default=300, help="evaluate checkpoints whose step is a multiple of this")
+    p.add_argument("--steps", default="", help="comma-separated steps to evaluate instead of --every")
     p.add_argument("--collisions", choices=("check", "ignore"), default="check")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--png", type=Path, required=True)
@@ -105,7 +107,8 @@ def main() -> None:
     tasks = args.tasks.split(",")
     clock = tb_wall_clock(args.run)
     points = []
-    for step, ckpt in checkpoints(args.run, args.every):
+    steps = {int(s) for s in args.steps.split(",") if s}
+    for step, ckpt in checkpoints(args.run, args.every, steps):
         report = evaluate(ckpt, args.run / "eval" / f"step_{step}-{args.collisions}", args)
         wall = torch.load(ckpt, map_location="cpu", weights_only=False).get("wall_s") or clock.get(step, np.nan)
         per = report["per_task"]
