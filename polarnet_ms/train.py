@@ -226,18 +226,29 @@ def prediction_errors(out: dict, target: torch.Tensor) -> dict[str, torch.Tensor
 
 
 @torch.no_grad()
-def validate(model, batches: list[dict], device, bf16: bool) -> dict[str, float]:
-    """Mean and median errors over the validation keysteps, model in eval mode (running BN statistics)."""
+def validate(model, batches: dict[str, list[dict]], device, bf16: bool) -> dict:
+    """Mean and median errors over the held-out keysteps, model in eval mode (running BN statistics):
+    over all of them, and per task under ``per_task`` (a multi-task run's tasks err very differently)."""
     was_training = model.training
     model.eval()
-    parts: dict[str, list[torch.Tensor]] = {}
-    for batch in batches:
-        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
-            out = forward(model, batch, device)
-        for k, v in prediction_errors(out, batch["target"].to(device)).items():
-            parts.setdefault(k, []).append(v.cpu())
+    errors: dict[str, dict[str, torch.Tensor]] = {}
+    for task, task_batches in batches.items():
+        parts: dict[str, list[torch.Tensor]] = {}
+        for batch in task_batches:
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
+                out = forward(model, batch, device)
+            for k, v in prediction_errors(out, batch["target"].to(device)).items():
+                parts.setdefault(k, []).append(v.cpu())
+        errors[task] = {k: torch.cat(v) for k, v in parts.items()}
     model.train(was_training)
-    errs = {k: torch.cat(v) for k, v in parts.items()}
+    pooled = {k: torch.cat([e[k] for e in errors.values()]) for k in next(iter(errors.values()))}
+    metrics = error_summary(pooled)
+    if len(errors) > 1:
+        metrics["per_task"] = {task: error_summary(e) for task, e in errors.items()}
+    return metrics
+
+
+def error_summary(errs: dict[str, torch.Tensor]) -> dict[str, float]:
     return {"pos_cm_mean": float(errs["pos_cm"].mean()), "pos_cm_median": float(errs["pos_cm"].median()),
             "rot_deg_mean": float(errs["rot_deg"].mean()), "rot_deg_median": float(errs["rot_deg"].median()),
             "open_acc": float(errs["open_acc"].mean()), "keysteps": int(len(errs["pos_cm"]))}
@@ -396,7 +407,12 @@ def train(cfg: TrainConfig) -> dict:
         batch_sampler=StepSampler(len(episodes), cfg.batch_episodes, cfg.seed, rank, world, start, cfg.num_steps),
         collate_fn=collate, num_workers=cfg.num_workers, pin_memory=device.type == "cuda",
         persistent_workers=False, generator=torch.Generator().manual_seed(cfg.seed))  # keeps the global RNG resumable
-    val_batches = validation_batches(val_episodes, text, cfg, model_cfg) if val_episodes and rank == 0 else []
+    task_of = {Path(cache): meta["task"] for cache, meta in caches + val_caches}
+    val_batches: dict[str, list[dict]] = {}                         # task -> held-out batches, on rank 0
+    if rank == 0:
+        for task in dict.fromkeys(task_of[Path(cache)] for cache, _ in val_episodes):
+            held_out = [e for e in val_episodes if task_of[Path(e[0])] == task]
+            val_batches[task] = validation_batches(held_out, text, cfg, model_cfg)
     val_every = cfg.val_every or cfg.save_every
     writer = SummaryWriter(str(out / "tb")) if rank == 0 else None
     tasks = [meta["task"] for _, meta in caches]
@@ -423,7 +439,11 @@ def train(cfg: TrainConfig) -> dict:
         if val_batches and (step % val_every == 0 or step == cfg.num_steps):
             metrics = validate(model, val_batches, device, bf16)
             for k, v in metrics.items():
-                writer.add_scalar(f"val/{k}", v, step)
+                if k != "per_task":
+                    writer.add_scalar(f"val/{k}", v, step)
+            for task, task_metrics in metrics.get("per_task", {}).items():
+                for k, v in task_metrics.items():
+                    writer.add_scalar(f"val_{task}/{k}", v, step)
             with open(out / "val.jsonl", "a") as f:
                 jsonlog.append_row(f, {"step": step, **metrics})
         if rank == 0 and (step % cfg.save_every == 0 or step == cfg.num_steps):

@@ -153,3 +153,29 @@ def test_export_keeps_the_policy_in_half_the_bytes(overfit, data, tmp_path):
         a, b = full.act(eps[0].keysteps[k], eps[0].instructions[0], k), half.act(eps[0].keysteps[k], eps[0].instructions[0], k)
         assert np.linalg.norm(a[:3] - b[:3]) < 0.005 and a[7] == b[7]
     assert export.main(["--ckpt", str(tmp_path / "missing.pt"), "--out", str(tmp_path / "x.pt")]) == 2
+
+
+def test_validation_reports_every_task_and_their_pool(small_dataset, tmp_path):
+    """--val-datasets: held-out errors at each checkpoint, pooled and per task, in val.jsonl and TensorBoard."""
+    import json
+
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    datasets = [str(small_dataset / "open_drawer"), str(small_dataset / "push_buttons")]
+    out = tmp_path / "run"
+    assert train.main(["--datasets", *datasets, "--val-datasets", *datasets, "--out", str(out), *TINY,
+                       "--num-steps", "2", "--warmup-steps", "1", "--save-every", "1", "--num-workers", "0",
+                       "--cache-root", str(tmp_path / "cache")]) == 0
+    rows = [json.loads(line) for line in (out / "val.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows] == [1, 2]
+    for row in rows:
+        per_task = row["per_task"]
+        assert set(per_task) == {"open_drawer", "push_buttons"}
+        assert row["keysteps"] == sum(t["keysteps"] for t in per_task.values()) > 0
+        assert all(t["pos_cm_median"] > 0 and 0 <= t["open_acc"] <= 1 for t in per_task.values())
+        worst = max(t["pos_cm_mean"] for t in per_task.values())
+        assert min(t["pos_cm_mean"] for t in per_task.values()) <= row["pos_cm_mean"] <= worst
+    acc = EventAccumulator(str(out / "tb"))
+    acc.Reload()
+    assert {"val/pos_cm_median", "val_open_drawer/pos_cm_median", "val_push_buttons/rot_deg_median"} <= set(
+        acc.Tags()["scalars"])
