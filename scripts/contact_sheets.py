@@ -3,7 +3,7 @@
   .venv/bin/python scripts/contact_sheets.py [--tasks a,b|all] [--seeds 0,1,2] [--out docs/tasks]
 
 Each row is one seed (variation drawn from it) at reset; columns are left_shoulder, right_shoulder,
-wrist, front, upscaled 2x; the row title gives the first instruction.
+wrist, front; the row's title gives the seed, the variation and its first instruction.
 """
 
 from __future__ import annotations
@@ -27,22 +27,21 @@ def sheet(task: str, seeds: list[int], out: Path) -> Path:
 
     env = gym.make(task_defs.env_id(task), obs_mode="state", sim_backend="physx_cpu")
     base = env.unwrapped
-    fig, axes = plt.subplots(len(seeds), len(CAMERAS), figsize=(2.6 * len(CAMERAS), 2.9 * len(seeds)), squeeze=False)
-    for row, seed in enumerate(seeds):
+    # One sub-figure per seed, titled with its instruction: a long instruction wraps nothing and
+    # shrinks no panel (constrained layout keeps the images their size).
+    fig = plt.figure(figsize=(2.6 * len(CAMERAS), 2.9 * len(seeds)), layout="constrained")
+    rows = fig.subfigures(len(seeds), 1, squeeze=False)[:, 0]
+    for sub, seed in zip(rows, seeds):
         env.reset(seed=seed)
         keystep = base.capture(1.0)
-        for col, cam in enumerate(CAMERAS):
-            ax = axes[row, col]
+        instruction = type(base).instructions(base.variation)[0]
+        sub.suptitle(f"seed {seed}, variation {base.variation}: {instruction}", fontsize=8)
+        for ax, cam in zip(sub.subplots(1, len(CAMERAS)), CAMERAS):
             ax.imshow(keystep.cameras[cam].rgb)
             ax.set_xticks([])
             ax.set_yticks([])
-            if row == 0:
-                ax.set_title(cam, fontsize=9)
-        axes[row, 0].set_ylabel(f"seed {seed}, var {base.variation}", fontsize=8)
-        axes[row, 1].text(0, -0.08, type(base).instructions(base.variation)[0], transform=axes[row, 1].transAxes,
-                          fontsize=7, va="top")
+            ax.set_title(cam, fontsize=8)
     fig.suptitle(task, fontsize=11)
-    fig.tight_layout()
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{task}.png"
     fig.savefig(path, dpi=80)
