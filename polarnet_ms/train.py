@@ -54,7 +54,6 @@ class TrainError(Exception):
     """Bad input to training or to the policy; ``main`` prints it as one ``error:`` line."""
 
 
-# Named recipes. cpu2h: PolarNet at the paper's size, on a 2-core CPU in about two hours.
 # Named CPU recipes, sized by wall budget at ~4.5 s per step on 2 cores (width 64, 8 episodes per step).
 PRESETS = {"cpu2h": dict(num_steps=1800, warmup_steps=100, save_every=100, log_every=10),   # one task
            "cpu4h": dict(num_steps=3000, warmup_steps=100, save_every=100, log_every=10)}   # several tasks
