@@ -10,8 +10,10 @@ setup:
 demo: setup
 	$(PY) scripts/pipeline.py --out $(OUT)
 
+# Two pytest workers, each test file on one worker (its fixtures are built once); TEST_WORKERS=0 runs serially.
+TEST_WORKERS ?= 2
 test: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 test-slow: setup
 	$(PY) -m pytest -q -m slow
