@@ -23,16 +23,17 @@ bench: setup
 	$(PY) scripts/bench_eval.py --episodes 25
 	$(PY) scripts/bench_model.py
 
-# docs/RESULTS.md, open_drawer: 100 demos (+20 held out) -> the cpu2h recipe (resumes a partial run) ->
-# success along the run -> the shipped checkpoint (STEP) -> its 25 test episodes. ~2.5 h on 2 cores.
+# docs/RESULTS.md, open_drawer: 100 demos (+20 held out) -> the cpu2h recipe up to the shipped step (STEP; a
+# partial run resumes) -> success along the run -> the exported checkpoint -> its 25 test episodes.
+# ~40 min on 2 cores. The numbers match the shipped table statistically, not bit for bit (threaded CPU kernels).
 OD_RUN ?= runs/od_cpu2h
-STEP ?= 1800
+STEP ?= 300
 reproduce-open-drawer: setup
 	$(PY) -m demo_gen --task open_drawer --episodes 100 --out data/demos --workers 2
 	$(PY) -m demo_gen --task open_drawer --episodes 20 --seed-start 500000 --out data/val --workers 2
-	$(PY) -m polarnet_ms.train --preset cpu2h --datasets data/demos/open_drawer --val-datasets data/val/open_drawer \
-		--out $(OD_RUN) $$([ -f $(OD_RUN)/last.pt ] && echo --resume)
-	$(PY) scripts/training_curve.py --run $(OD_RUN) --tasks open_drawer --episodes 25 --every 300 \
+	[ -f $(OD_RUN)/step_$(STEP).pt ] || $(PY) -m polarnet_ms.train --preset cpu2h --datasets data/demos/open_drawer \
+		--val-datasets data/val/open_drawer --out $(OD_RUN) --stop-after $(STEP) $$([ -f $(OD_RUN)/last.pt ] && echo --resume)
+	$(PY) scripts/training_curve.py --run $(OD_RUN) --tasks open_drawer --episodes 25 --every 100 \
 		--png docs/results/open_drawer.png
 	$(PY) -m polarnet_ms.export --ckpt $(OD_RUN)/step_$(STEP).pt --out checkpoints/open_drawer.pt
 	$(PY) -m eval.mtmv --ckpt checkpoints/open_drawer.pt --tasks open_drawer --episodes 25 --out runs/eval/open_drawer-shipped

@@ -27,6 +27,7 @@ steps, checkpoints and validation every 100); flags given explicitly override it
 from __future__ import annotations
 
 import argparse
+import io
 from dataclasses import asdict, dataclass, field, fields
 import json
 import os
@@ -98,6 +99,7 @@ class TrainConfig:
     precompute_geometry: bool = True  # FPS / ball query / 3-NN in the loader instead of the forward
     save_every: int = 2000
     log_every: int = 50
+    stop_after: int = 0           # end this run (checkpoint saved) after this step; 0 = at num_steps
     resume: bool = False
     preset: str = ""              # "" | cpu2h | cpu4h: a named recipe (PRESETS); explicit flags override it
 
@@ -417,8 +419,11 @@ def train(cfg: TrainConfig) -> dict:
     tasks = [meta["task"] for _, meta in caches]
     model.train()
     step = start
+    stop = min(cfg.stop_after or cfg.num_steps, cfg.num_steps)  # the schedule still runs to num_steps
+    if stop <= start:
+        raise TrainError(f"--stop-after {cfg.stop_after}: the run is already at step {start}")
     wall_before, t_start = (resumed or {}).get("wall_s", 0.0), time.perf_counter()
-    for batch in tqdm(loader, total=cfg.num_steps - start, initial=0, desc="train", disable=rank != 0):
+    for batch in tqdm(loader, total=stop - start, initial=0, desc="train", disable=rank != 0):
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
             out_ = forward(model, batch, device)
         loss, parts = polarnet_loss({k: v.float() for k, v in out_.items()}, batch["target"].to(device))
@@ -428,14 +433,14 @@ def train(cfg: TrainConfig) -> dict:
         optimizer.step()
         scheduler.step()
         step += 1
-        if writer is not None and (step % cfg.log_every == 0 or step == cfg.num_steps):
+        if writer is not None and (step % cfg.log_every == 0 or step == stop):
             writer.add_scalar("loss/total", loss.item(), step)
             for k, v in parts.items():
                 writer.add_scalar(f"loss/{k}", v, step)
             writer.add_scalar("lr", scheduler.get_last_lr()[0], step)
             writer.add_scalar("grad_norm", float(grad_norm), step)
             writer.add_scalar("batch_keysteps", len(batch["target"]), step)
-        if val_batches and (step % val_every == 0 or step == cfg.num_steps):
+        if val_batches and (step % val_every == 0 or step == stop):
             metrics = validate(model, val_batches, device, bf16)
             for k, v in metrics.items():
                 if k != "per_task":
@@ -445,11 +450,13 @@ def train(cfg: TrainConfig) -> dict:
                     writer.add_scalar(f"val_{task}/{k}", v, step)
             with open(out / "val.jsonl", "a") as f:
                 jsonlog.append_row(f, {"step": step, **metrics})
-        if rank == 0 and (step % cfg.save_every == 0 or step == cfg.num_steps):
+        if rank == 0 and (step % cfg.save_every == 0 or step == stop):
             wall = wall_before + time.perf_counter() - t_start
             save_checkpoint(ckpt_path, model, optimizer, step, cfg, tasks, cfg.text_encoder_path, wall)
             if step % cfg.save_every == 0:
                 save_checkpoint(out / f"step_{step}.pt", model, optimizer, step, cfg, tasks, cfg.text_encoder_path, wall)
+        if step == stop:
+            break
     if writer is not None:
         writer.close()
     result = {"checkpoint": str(ckpt_path), "step": step, "precision": "bf16" if bf16 else "fp32", "world_size": world,
@@ -508,6 +515,8 @@ FLAG_HELP = {
     "device": "auto | cpu | cuda", "precision": "auto = bf16 autocast on CUDA and on CPUs with native bf16",
     "num_workers": "data-loader worker processes", "precompute_geometry": "sampling/grouping indices in the loader",
     "save_every": "steps between checkpoints (last.pt and step_<N>.pt)", "log_every": "steps between TensorBoard logs",
+    "stop_after": "end this run after this step (checkpoint saved; the schedule is still num-steps long; "
+                  "--resume goes on); 0 = at num-steps",
     "resume": "continue from OUT/last.pt", "preset": "named recipe: " + "; ".join(f"{k} = {v}" for k, v in PRESETS.items()),
 }
 
@@ -516,7 +525,12 @@ def print_line(text: str) -> None:
     """One line in one write(2): under torchrun every rank shares stdout, and a pipe keeps a single write
     of up to PIPE_BUF (4 KiB) bytes whole, where print() may split it and interleave the ranks' lines."""
     sys.stdout.flush()
-    os.write(sys.stdout.fileno(), (text + "\n").encode())
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, io.UnsupportedOperation):  # stdout replaced in-process (a notebook, capture)
+        sys.stdout.write(text + "\n")
+        return
+    os.write(fd, (text + "\n").encode())
 
 
 def main(argv: list[str] | None = None) -> int:

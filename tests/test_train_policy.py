@@ -91,17 +91,20 @@ def test_checkpoint_round_trip_and_action_format(overfit, data):
     assert ck["model_config"]["text_dim"] == 384 and ck["tasks"] == ["open_drawer"]
 
 
-def test_resume_continues_from_checkpoint(data, tmp_path):
+def test_resume_continues_from_checkpoint(data, tmp_path, capsys):
     _, _, cache = data
     args = ["--datasets", str(cache), *TINY, "--num-steps", "4", "--warmup-steps", "2", "--save-every", "2"]
     assert train.main([*args, "--out", str(tmp_path / "a")]) == 0
     full = torch.load(tmp_path / "a" / "last.pt", weights_only=False)
-    assert train.main([*args, "--out", str(tmp_path / "b"), "--num-steps", "2"]) == 0
+    assert train.main([*args, "--out", str(tmp_path / "b"), "--stop-after", "3"]) == 0  # the same schedule, cut
+    assert torch.load(tmp_path / "b" / "last.pt", weights_only=False)["step"] == 3
     assert train.main([*args, "--out", str(tmp_path / "b"), "--resume"]) == 0
     resumed = torch.load(tmp_path / "b" / "last.pt", weights_only=False)
     assert resumed["step"] == 4
     for k, v in full["model"].items():
         torch.testing.assert_close(resumed["model"][k], v, rtol=1e-4, atol=1e-5)
+    assert train.main([*args, "--out", str(tmp_path / "b"), "--resume", "--stop-after", "2"]) == 2
+    assert "already at step 4" in capsys.readouterr().err
 
 
 def test_bad_inputs_give_one_line_errors(data, tmp_path, capsys):
