@@ -33,13 +33,13 @@ import json
 import os
 from pathlib import Path
 import sys
-import time
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from . import jsonlog
+from .clock import RunningClock
 from .checkpoint import CHECKPOINT_SCHEMA, CheckpointError, atomic_save, load_checkpoint
 from .data.cache import CacheError, build_cache, cache_dir_for, load_episode, read_meta, text_cache
 from .data.dataset import DatasetError, DemoDataset
@@ -289,10 +289,11 @@ def lr_factor(step: int, cfg: TrainConfig) -> float:
 
 
 def save_checkpoint(path: Path, model, optimizer, step: int, cfg: TrainConfig, tasks: list[str], text_path: str,
-                    wall_s: float = 0.0):
-    """``wall_s``: training wall time up to this step, summed over resumed runs (seconds)."""
+                    wall_s: float = 0.0, paused_s: float = 0.0):
+    """``wall_s``: training wall time up to this step, summed over resumed runs, without the time the
+    process was stopped; ``paused_s``: that stopped time (seconds; polarnet_ms/clock.py)."""
     raw = model.module if hasattr(model, "module") else model
-    atomic_save({"schema": CHECKPOINT_SCHEMA, "step": step, "wall_s": wall_s, "model_config": asdict(raw.cfg),
+    atomic_save({"schema": CHECKPOINT_SCHEMA, "step": step, "wall_s": wall_s, "paused_s": paused_s, "model_config": asdict(raw.cfg),
                  "train_config": asdict(cfg), "pointcloud": asdict(cfg.pointcloud()), "tasks": tasks,
                  "text_encoder": {"name": cfg.text_encoder, "path": text_path},
                  "versions": versions(), "model": raw.state_dict(), "optimizer": optimizer.state_dict(),
@@ -422,7 +423,8 @@ def train(cfg: TrainConfig) -> dict:
     stop = min(cfg.stop_after or cfg.num_steps, cfg.num_steps)  # the schedule still runs to num_steps
     if stop <= start:
         raise TrainError(f"--stop-after {cfg.stop_after}: the run is already at step {start}")
-    wall_before, t_start = (resumed or {}).get("wall_s", 0.0), time.perf_counter()
+    wall_before, paused_before = (resumed or {}).get("wall_s", 0.0), (resumed or {}).get("paused_s", 0.0)
+    clock = RunningClock()
     for batch in tqdm(loader, total=stop - start, initial=0, desc="train", disable=rank != 0):
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
             out_ = forward(model, batch, device)
@@ -451,12 +453,13 @@ def train(cfg: TrainConfig) -> dict:
             with open(out / "val.jsonl", "a") as f:
                 jsonlog.append_row(f, {"step": step, **metrics})
         if rank == 0 and (step % cfg.save_every == 0 or step == stop):
-            wall = wall_before + time.perf_counter() - t_start
-            save_checkpoint(ckpt_path, model, optimizer, step, cfg, tasks, cfg.text_encoder_path, wall)
+            times = dict(wall_s=wall_before + clock.running_s(), paused_s=paused_before + clock.paused_s)
+            save_checkpoint(ckpt_path, model, optimizer, step, cfg, tasks, cfg.text_encoder_path, **times)
             if step % cfg.save_every == 0:
-                save_checkpoint(out / f"step_{step}.pt", model, optimizer, step, cfg, tasks, cfg.text_encoder_path, wall)
+                save_checkpoint(out / f"step_{step}.pt", model, optimizer, step, cfg, tasks, cfg.text_encoder_path, **times)
         if step == stop:
             break
+    clock.close()
     if writer is not None:
         writer.close()
     result = {"checkpoint": str(ckpt_path), "step": step, "precision": "bf16" if bf16 else "fp32", "world_size": world,

@@ -4,10 +4,11 @@
         --png docs/results/open_drawer.png [--every 300 | --steps 300,500] [--collisions check] [--workers 2]
 
 Each checkpoint is evaluated once into RUN/eval/step_<N>-<collisions>/ (the evaluator resumes an
-interrupted one); the same test seeds for every checkpoint. The plot shows success per task against
+interrupted one); the same test seeds for every checkpoint. Checkpoints evaluated by an earlier call
+with the same tasks, episodes and collision mode stay on the curve. The plot shows success per task against
 training steps and against training wall time, with the validation position error beside it
-(RUN/val.jsonl). RUN/curve.json holds the figures. Wall time comes from the checkpoints (``wall_s``) or,
-for older ones, from TensorBoard's clock with pauses over 10 minutes (resumes) left out.
+(RUN/val.jsonl). RUN/curve.json holds the figures. Wall time comes from TensorBoard's clock with pauses left out
+(``tb_wall_clock``), else from the checkpoints' ``wall_s`` (which leaves out stopped time).
 """
 
 from __future__ import annotations
@@ -30,26 +31,40 @@ def checkpoints(run: Path, every: int, steps: set[int]) -> list[tuple[int, Path]
 
 
 def tb_wall_clock(run: Path) -> dict[int, float]:
-    """step -> training seconds from TensorBoard's wall times, pauses over 10 minutes removed."""
+    """step -> training seconds from TensorBoard's wall times. A gap between two logged steps longer than
+    3x the median gap is a pause (the run stopped, resumed, or shared the machine with an evaluation) and
+    counts as one median gap."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    acc = EventAccumulator(str(run / "tb"))
+    acc = EventAccumulator(str(run / "tb"), size_guidance={"scalars": 0})
     acc.Reload()
     if "loss/total" not in acc.Tags()["scalars"]:
         return {}
     events = sorted(acc.Scalars("loss/total"), key=lambda e: e.wall_time)
-    clock, total, prev = {}, 0.0, None
-    for e in events:
-        if prev is not None and e.wall_time - prev < 600:
-            total += e.wall_time - prev
-        prev = e.wall_time
+    gaps = np.diff([e.wall_time for e in events])
+    typical = float(np.median(gaps)) if len(gaps) else 0.0
+    clock, total = {events[0].step: 0.0}, 0.0
+    for e, gap in zip(events[1:], gaps):
+        total += gap if gap <= 3 * typical else typical
         clock[e.step] = total
     return clock
 
 
+def earlier_report(out: Path, args) -> dict | None:
+    """The report already in ``out`` when it was made with these tasks, episodes and collision mode."""
+    path = out / "report.json"
+    if not path.exists():
+        return None
+    report = json.loads(path.read_text())
+    cfg = report["run"]["config"]
+    same = (cfg["tasks"] == args.tasks.split(",") and cfg["episodes"] == args.episodes
+            and cfg["collisions"] == args.collisions)
+    return report if same else None
+
+
 def evaluate(ckpt: Path, out: Path, args) -> dict:
     report = out / "report.json"
-    if not report.exists():
+    if earlier_report(out, args) is None:
         cmd = [sys.executable, "-m", "eval.mtmv", "--ckpt", str(ckpt), "--tasks", args.tasks, "--episodes",
                str(args.episodes), "--workers", str(args.workers), "--collisions", args.collisions, "--out", str(out)]
         subprocess.run(cmd, check=True)
@@ -108,9 +123,13 @@ def main() -> None:
     clock = tb_wall_clock(args.run)
     points = []
     steps = {int(s) for s in args.steps.split(",") if s}
-    for step, ckpt in checkpoints(args.run, args.every, steps):
+    chosen = checkpoints(args.run, args.every, steps)
+    # Checkpoints evaluated by an earlier call with the same settings stay on the curve.
+    earlier = [(s, c) for s, c in checkpoints(args.run, 1, set())
+               if (s, c) not in chosen and earlier_report(args.run / "eval" / f"step_{s}-{args.collisions}", args)]
+    for step, ckpt in sorted(chosen + earlier):
         report = evaluate(ckpt, args.run / "eval" / f"step_{step}-{args.collisions}", args)
-        wall = torch.load(ckpt, map_location="cpu", weights_only=False).get("wall_s") or clock.get(step, np.nan)
+        wall = clock.get(step) or torch.load(ckpt, map_location="cpu", weights_only=False).get("wall_s", np.nan)
         per = report["per_task"]
         points.append(dict(step=step, wall_h=wall / 3600, success={t: per[t]["success_rate"] for t in tasks},
                            ci95={t: per[t]["ci95"] for t in tasks},
