@@ -20,6 +20,7 @@ its declared straight-line and collision settings instead.
 
 from __future__ import annotations
 
+from collections import Counter
 import time
 from dataclasses import dataclass
 
@@ -94,11 +95,12 @@ def run_episode(env, agent, task: str, seed: int, cfg: EpisodeConfig) -> dict:
     if not base.reset_feasible:  # RLBench would have raised at reset: not the policy's failure
         return dict(task=task, seed=seed, variation=base.variation, instruction=instruction, success=False,
                     reason="reset_infeasible", keysteps=0, collision_retries=0, move_retries=0, linear_fallbacks=0,
-                    wall_s=time.perf_counter() - start, time_s={k: round(v, 4) for k, v in clock.items()})
+                    moves={}, wall_s=time.perf_counter() - start, time_s={k: round(v, 4) for k, v in clock.items()})
     agent.reset(env, task, instruction)
     executor = ArmExecutor(env, planner_rng(seed))
     clock["simulation"] += time.perf_counter() - start
     reason, steps, collision_retries, move_retries, linear_fallbacks = "max_steps", 0, 0, 0, 0
+    moves = Counter()  # planner -> moves it planned: linear (straight line), line (joint line), rrt
     for steps in range(1, cfg.max_steps + 1):
         keystep = None
         if agent.needs_observation:
@@ -121,6 +123,7 @@ def run_episode(env, agent, task: str, seed: int, cfg: EpisodeConfig) -> dict:
                 else:
                     report, retried, fell_back = reach_pose(executor, action.pose, cfg.collisions)
                 collision_retries += retried
+                moves[report.planner] += 1
                 linear_fallbacks += fell_back
                 clock["planning"] += (report.timings_ms["plan"] + report.timings_ms["timing"]) / 1e3
                 clock["simulation"] += report.timings_ms["execute"] / 1e3
@@ -146,5 +149,6 @@ def run_episode(env, agent, task: str, seed: int, cfg: EpisodeConfig) -> dict:
     success = executor.success_seen
     return dict(task=task, seed=seed, variation=base.variation, instruction=instruction, success=success,
                 reason="success" if success else reason, keysteps=steps, collision_retries=collision_retries,
-                move_retries=move_retries, linear_fallbacks=linear_fallbacks, wall_s=time.perf_counter() - start,
+                move_retries=move_retries, linear_fallbacks=linear_fallbacks, moves=dict(moves),
+                wall_s=time.perf_counter() - start,
                 time_s={k: round(v, 4) for k, v in clock.items()})

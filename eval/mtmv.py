@@ -81,7 +81,7 @@ def failed_row(task: str, index: int, seed: int, reason: str) -> dict:
     """The result row of an episode that ended without an outcome (an exception, a dead worker): a failure
     with ``reason``, nothing measured, the keys of every other row."""
     return dict(task=task, seed=seed, variation=None, instruction=None, success=False, reason=reason, keysteps=0,
-                collision_retries=0, move_retries=0, linear_fallbacks=0, wall_s=0.0,
+                collision_retries=0, move_retries=0, linear_fallbacks=0, moves={}, wall_s=0.0,
                 time_s=dict(policy=0.0, planning=0.0, simulation=0.0, rendering=0.0), index=index)
 
 

@@ -9,7 +9,7 @@ from conftest import run_module
 import task_defs
 from polarnet_ms import train
 
-KEYS = ("task", "index", "seed", "variation", "success", "reason", "keysteps", "collision_retries")
+KEYS = ("task", "index", "seed", "variation", "success", "reason", "keysteps", "collision_retries", "moves")
 
 
 def mtmv(*args):
@@ -48,6 +48,9 @@ def test_expert_beats_noop_on_every_task(expert_run, tmp_path, capsys):
     assert "| open_drawer |" in (expert_run / "report.md").read_text()
     report = json.loads((expert_run / "report.json").read_text())
     assert report["run"]["provenance"]["versions"]["sapien"] == "3.0.3"
+    assert all(sum(v["moves_by_planner"].values()) >= v["mean_keysteps"] * v["n"] - v["n"]
+               for v in report["per_task"].values())    # every step's move is counted by its planner
+    assert report["per_task"]["open_drawer"]["moves_by_planner"]["linear"] >= 4  # the pulls, straight
     lo, hi = report["per_task"]["open_drawer"]["ci95"]
     assert 0.0 <= lo <= report["per_task"]["open_drawer"]["success_rate"] <= hi <= 1.0
     from eval import compare
