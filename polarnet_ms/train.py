@@ -544,8 +544,13 @@ def main(argv: list[str] | None = None) -> int:
                        "the last checkpoint is kept; add --resume to go on from it")
 
 
-if __name__ == "__main__":
+def cli() -> int:
+    """The command line (``python -m polarnet_ms.train``, ``polarnet-train``): under tcmalloc, then main()."""
     from polarnet_ms.allocator import reexec_with_tcmalloc
 
     reexec_with_tcmalloc("polarnet_ms.train")
-    sys.exit(main())
+    return main()
+
+
+if __name__ == "__main__":
+    sys.exit(cli())
