@@ -36,7 +36,8 @@ def summarise(rows: list[dict], tasks: list[str]) -> dict:
             success_rate_feasible=wins / len(feasible) if feasible else 0.0,  # infeasible resets left out
             mean_keysteps=float(np.mean([r["keysteps"] for r in mine])) if mine else 0.0,
             collision_retries=sum(r["collision_retries"] for r in mine),
-            moves_by_planner=dict(sum((Counter(r.get("moves", {})) for r in mine), Counter())),  # rows written before this field: none
+            # moves by planner; rows written before this field count none
+            moves_by_planner=dict(sum((Counter(r.get("moves", {})) for r in mine), Counter())),
             mean_episode_s=float(np.mean([r["wall_s"] for r in mine])) if mine else 0.0,
             mean_time_s=time_s)
     rates = [v["success_rate"] for v in per_task.values()]

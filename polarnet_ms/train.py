@@ -293,7 +293,8 @@ def save_checkpoint(path: Path, model, optimizer, step: int, cfg: TrainConfig, t
     """``wall_s``: training wall time up to this step, summed over resumed runs, without the time the
     process was stopped; ``paused_s``: that stopped time (seconds; polarnet_ms/clock.py)."""
     raw = model.module if hasattr(model, "module") else model
-    atomic_save({"schema": CHECKPOINT_SCHEMA, "step": step, "wall_s": wall_s, "paused_s": paused_s, "model_config": asdict(raw.cfg),
+    atomic_save({"schema": CHECKPOINT_SCHEMA, "step": step, "wall_s": wall_s, "paused_s": paused_s,
+                 "model_config": asdict(raw.cfg),
                  "train_config": asdict(cfg), "pointcloud": asdict(cfg.pointcloud()), "tasks": tasks,
                  "text_encoder": {"name": cfg.text_encoder, "path": text_path},
                  "versions": versions(), "model": raw.state_dict(), "optimizer": optimizer.state_dict(),
@@ -422,7 +423,8 @@ def train(cfg: TrainConfig) -> dict:
     step = start
     stop = min(cfg.stop_after or cfg.num_steps, cfg.num_steps)  # the schedule still runs to num_steps
     if stop <= start:
-        raise TrainError(f"--stop-after {cfg.stop_after}: the run is already at step {start}")
+        raise TrainError(f"--stop-after {cfg.stop_after}: the run is already at step {start}; give a later step "
+                         f"(0 = at --num-steps {cfg.num_steps})")
     wall_before, paused_before = (resumed or {}).get("wall_s", 0.0), (resumed or {}).get("paused_s", 0.0)
     clock = RunningClock()
     for batch in tqdm(loader, total=stop - start, initial=0, desc="train", disable=rank != 0):
