@@ -57,7 +57,9 @@ class TrainError(Exception):
 
 # Named CPU recipes, sized by wall budget at ~4.5 s per step on 2 cores (width 64, 8 episodes per step).
 PRESETS = {"cpu2h": dict(num_steps=1800, warmup_steps=100, save_every=100, log_every=10),   # one task
-           "cpu4h": dict(num_steps=3000, warmup_steps=100, save_every=100, log_every=10)}   # several tasks
+           "cpu4h": dict(num_steps=3000, warmup_steps=100, save_every=100, log_every=10),   # several tasks
+           # several tasks, starting from a single-task checkpoint (--init): RESULTS.md, multitask3
+           "cpu4h-warm": dict(num_steps=1000, warmup_steps=100, save_every=100, log_every=10)}
 
 
 @dataclass
@@ -100,8 +102,9 @@ class TrainConfig:
     save_every: int = 2000
     log_every: int = 50
     stop_after: int = 0           # end this run (checkpoint saved) after this step; 0 = at num_steps
+    init: str = ""                # start from this checkpoint's weights (optimizer and step start afresh)
     resume: bool = False
-    preset: str = ""              # "" | cpu2h | cpu4h: a named recipe (PRESETS); explicit flags override it
+    preset: str = ""              # "" | cpu2h | cpu4h | cpu4h-warm: a named recipe (PRESETS); explicit flags override it
 
     def pointcloud(self) -> PointCloudConfig:
         return PointCloudConfig(tuple(self.cameras), self.use_rgb, self.use_normal, self.use_height,
@@ -353,6 +356,19 @@ def _load_data(cfg: TrainConfig, build: bool):
     return caches, val_caches, text
 
 
+def init_weights(model: PolarNet, path: str, model_config: dict, text_encoder: str) -> None:
+    """Load ``path``'s weights (a run's checkpoint or an exported one, any float dtype) into ``model``;
+    TrainError unless it was trained with the same model config and text encoder."""
+    ck = load_checkpoint(path)
+    if ck["model_config"] != model_config:
+        raise TrainError(f"--init {path} has another model config than this run: give the same --width, "
+                         f"--num-layers and point features")
+    if ck["text_encoder"]["name"] != text_encoder:
+        raise TrainError(f"--init {path} was trained with text encoder {ck['text_encoder']['name']}, "
+                         f"this run uses {text_encoder}")
+    model.load_state_dict({k: v.float() for k, v in ck["model"].items()})
+
+
 def train(cfg: TrainConfig) -> dict:
     """Train; returns {"checkpoint": path of last.pt, ...}."""
     from torch.utils.tensorboard import SummaryWriter
@@ -391,6 +407,8 @@ def train(cfg: TrainConfig) -> dict:
     model = PolarNet(model_cfg).to(device)
     optimizer = make_optimizer(model, cfg)
     start = 0
+    if cfg.init and resumed is None:
+        init_weights(model, cfg.init, asdict(model_cfg), cfg.text_encoder)
     if resumed is not None:
         if resumed["model_config"] != asdict(model_cfg):
             raise TrainError(f"checkpoint {ckpt_path} was trained with another model config")
@@ -522,6 +540,8 @@ FLAG_HELP = {
     "save_every": "steps between checkpoints (last.pt and step_<N>.pt)", "log_every": "steps between TensorBoard logs",
     "stop_after": "end this run after this step (checkpoint saved; the schedule is still num-steps long; "
                   "--resume goes on); 0 = at num-steps",
+    "init": "start from this checkpoint's weights (a run's or an exported one; same model config); "
+            "the optimizer, schedule and step start afresh; ignored with --resume",
     "resume": "continue from OUT/last.pt", "preset": "named recipe: " + "; ".join(f"{k} = {v}" for k, v in PRESETS.items()),
 }
 

@@ -182,3 +182,25 @@ def test_validation_reports_every_task_and_their_pool(small_dataset, tmp_path):
     acc.Reload()
     assert {"val/pos_cm_median", "val_open_drawer/pos_cm_median", "val_push_buttons/rot_deg_median"} <= set(
         acc.Tags()["scalars"])
+
+
+def test_init_starts_from_an_exported_checkpoint(overfit, data, tmp_path, capsys):
+    from polarnet_ms import export
+
+    _, _, cache = data
+    export.export(overfit, tmp_path / "shipped.pt")
+    shipped = torch.load(tmp_path / "shipped.pt", weights_only=False)["model"]
+    args = ["--datasets", str(cache), "--num-steps", "1", "--warmup-steps", "10", "--save-every", "1"]
+    assert train.main([*args, *TINY, "--out", str(tmp_path / "warm"), "--init", str(tmp_path / "shipped.pt")]) == 0
+    assert train.main([*args, *TINY, "--out", str(tmp_path / "cold")]) == 0
+    warm = torch.load(tmp_path / "warm" / "last.pt", weights_only=False)["model"]
+    cold = torch.load(tmp_path / "cold" / "last.pt", weights_only=False)["model"]
+    weights = [k for k, v in shipped.items() if v.is_floating_point() and "running_" not in k]  # not BN statistics
+    # step 0 of the warm-up runs at 1e-5 of the peak rate, moving a weight by ~1e-8: the run starts where the
+    # export ended
+    assert max((warm[k] - shipped[k].float()).abs().max().item() for k in weights) < 1e-3
+    assert max((cold[k] - shipped[k].float()).abs().max().item() for k in weights) > 0.05
+    narrow = [a if a != "16" else "8" for a in TINY]
+    assert train.main([*args, *narrow, "--out", str(tmp_path / "x"), "--init", str(tmp_path / "shipped.pt")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]  # after the progress bars
+    assert err.startswith("error:") and "another model config" in err
