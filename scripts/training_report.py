@@ -5,7 +5,9 @@
 
 Errors compare the policy's prediction at keystep k with the demo's keystep k+1 (its training target),
 for every keystep of every held-out demo: position error in cm, rotation error in degrees (geodesic,
-sign-symmetric), and open-state accuracy. Prints JSON.
+sign-symmetric), and open-state accuracy. ``instruction_sensitivity`` asks whether the policy reads
+the instruction: how far its first target moves when a demo's instruction is swapped for another
+variation's (cm; near 0 = the instruction is ignored). Prints JSON.
 """
 
 from __future__ import annotations
@@ -55,9 +57,9 @@ def heldout_errors(ckpt: Path, heldout: Path) -> dict:
 
     policy = PolarNetPolicy.from_checkpoint(str(ckpt))
     ds = DemoDataset(heldout)
+    episodes = [ds[i] for i in range(len(ds))]
     preds, targets = [], []
-    for i in range(len(ds)):
-        ep = ds[i]
+    for ep in episodes:
         for k, target in enumerate(ep.actions()):
             preds.append(policy.act(ep.keysteps[k], ep.instructions[0], k, task=ep.task))
             targets.append(target)
@@ -68,23 +70,41 @@ def heldout_errors(ckpt: Path, heldout: Path) -> dict:
         return dict(mean=float(np.mean(x)), median=float(np.median(x)), p90=float(np.percentile(x, 90)))
 
     return dict(episodes=len(ds), keysteps=len(preds), position_cm=stats(errs["pos_cm"]),
-                rotation_deg=stats(errs["rot_deg"]), open_accuracy=float(np.mean(errs["open_acc"])))
+                rotation_deg=stats(errs["rot_deg"]), open_accuracy=float(np.mean(errs["open_acc"])),
+                instruction=instruction_sensitivity(policy, episodes))
+
+
+def instruction_sensitivity(policy, episodes) -> dict:
+    """First-keystep target shift (cm) between each demo's own instruction and every other variation's
+    first instruction among ``episodes``, with the first keystep's position error (cm) beside it."""
+    others = {ep.variation: ep.instructions[0] for ep in episodes}
+    shifts, errors = [], []
+    for ep in episodes:
+        own = policy.act(ep.keysteps[0], ep.instructions[0], 0, task=ep.task)[:3]
+        errors.append(100 * np.linalg.norm(own - ep.actions()[0][:3]))
+        for variation, text in others.items():
+            if variation != ep.variation:
+                shifts.append(100 * np.linalg.norm(policy.act(ep.keysteps[0], text, 0, task=ep.task)[:3] - own))
+    return dict(pairs=len(shifts), shift_cm_mean=float(np.mean(shifts)) if shifts else None,
+                first_keystep_error_cm_median=float(np.median(errors)))
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--run", type=Path, required=True, help="training output directory (last.pt, tb/)")
     p.add_argument("--heldout", type=Path, required=True, help="held-out dataset directory DIR/<task>")
+    p.add_argument("--ckpt", type=Path, default=None, help="checkpoint to test (default RUN/last.pt)")
     p.add_argument("--png", type=Path, default=None)
     args = p.parse_args()
     import torch
 
-    ck = torch.load(args.run / "last.pt", map_location="cpu", weights_only=False)
+    ckpt = args.ckpt or args.run / "last.pt"
+    ck = torch.load(ckpt, map_location="cpu", weights_only=False)
     curves = loss_curves(args.run / "tb")
     if args.png:
         plot(curves, args.png, f"PolarNet width {ck['model_config']['width']}, {ck['step']} steps, tasks {ck['tasks']}")
     final = {tag: float(values[-5:].mean()) for tag, (_, values) in curves.items()}
-    print(json.dumps(dict(step=ck["step"], final_train_loss=final, heldout=heldout_errors(args.run / "last.pt", args.heldout),
+    print(json.dumps(dict(step=ck["step"], final_train_loss=final, heldout=heldout_errors(ckpt, args.heldout),
                           train_config={k: ck["train_config"][k] for k in ("width", "batch_episodes", "num_steps", "lr", "npoints")}),
                      indent=1))
 

@@ -204,3 +204,27 @@ def test_init_starts_from_an_exported_checkpoint(overfit, data, tmp_path, capsys
     assert train.main([*args, *narrow, "--out", str(tmp_path / "x"), "--init", str(tmp_path / "shipped.pt")]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]  # after the progress bars
     assert err.startswith("error:") and "another model config" in err
+
+
+def test_instruction_sensitivity_measures_how_far_the_instruction_moves_the_target():
+    import importlib.util
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    spec = importlib.util.spec_from_file_location("training_report", Path(__file__).parents[1] / "scripts" / "training_report.py")
+    report = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(report)
+
+    class OneCmPerCharacter:  # a policy whose first target is x = len(instruction) cm
+        def act(self, keystep, instruction, step, task=None):
+            return np.array([len(instruction) / 100, 0, 0, 0, 0, 0, 1, 1.0])
+
+    def episode(variation, text, target_x):
+        return SimpleNamespace(variation=variation, instructions=[text], keysteps=[None], task="t",
+                               actions=lambda: np.array([[target_x, 0, 0, 0, 0, 0, 1, 1.0]]))
+
+    eps = [episode(0, "abc", 0.03), episode(1, "abcdefg", 0.05), episode(1, "abcdefg", 0.07)]
+    out = report.instruction_sensitivity(OneCmPerCharacter(), eps)
+    assert out["pairs"] == 3 and out["shift_cm_mean"] == pytest.approx(4.0)  # |3 - 7| cm, each pair
+    assert out["first_keystep_error_cm_median"] == pytest.approx(0.0, abs=1e-9)  # errors 0, 2, 0 cm
+    assert report.instruction_sensitivity(OneCmPerCharacter(), eps[1:])["shift_cm_mean"] is None
