@@ -356,10 +356,10 @@ def _load_data(cfg: TrainConfig, build: bool):
     return caches, val_caches, text
 
 
-def init_weights(model: PolarNet, path: str, model_config: dict, text_encoder: str) -> None:
-    """Load ``path``'s weights (a run's checkpoint or an exported one, any float dtype) into ``model``;
-    TrainError unless it was trained with the same model config and text encoder."""
-    ck = load_checkpoint(path)
+def init_weights(model: PolarNet, ck: dict, path: str, model_config: dict, text_encoder: str) -> None:
+    """Load checkpoint ``ck``'s weights (read from ``path``: a run's checkpoint or an exported one, any
+    float dtype) into ``model``; TrainError unless it was trained with the same model config and text
+    encoder."""
     if ck["model_config"] != model_config:
         raise TrainError(f"--init {path} has another model config than this run: give the same --width, "
                          f"--num-layers and point features")
@@ -384,6 +384,7 @@ def train(cfg: TrainConfig) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     ckpt_path = out / "last.pt"
     resumed = load_checkpoint(ckpt_path) if cfg.resume else None
+    init = load_checkpoint(cfg.init) if cfg.init and resumed is None else None  # read before any cache is built
     if cfg.resume and resumed["model_config"]["width"] != cfg.width:
         raise TrainError(f"checkpoint {ckpt_path} has width {resumed['model_config']['width']}, config {cfg.width}")
 
@@ -407,8 +408,8 @@ def train(cfg: TrainConfig) -> dict:
     model = PolarNet(model_cfg).to(device)
     optimizer = make_optimizer(model, cfg)
     start = 0
-    if cfg.init and resumed is None:
-        init_weights(model, cfg.init, asdict(model_cfg), cfg.text_encoder)
+    if init is not None:
+        init_weights(model, init, cfg.init, asdict(model_cfg), cfg.text_encoder)
     if resumed is not None:
         if resumed["model_config"] != asdict(model_cfg):
             raise TrainError(f"checkpoint {ckpt_path} was trained with another model config")
