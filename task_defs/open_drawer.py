@@ -6,7 +6,8 @@ Scene: a 0.38 m cube chest on 9 cm legs, front facing the task's +y; three drawe
 joints (0 -> 0.30 m, free sliding), each with a horizontal bar handle 3.5 cm proud of its front.
 Success: the chosen drawer's joint moved more than 0.15 m (RLBench ``JointCondition``).
 Expert (3 waypoints): 8.7 cm in front of the handle, gripper horizontal and pointing -y, open;
-at the handle, close; pull 23.7 cm out along +y (ignore_collisions, linear).
+at the handle, close; pull 23.7 cm out along +y (ignore_collisions, linear). Every pose is fixed
+in the chest's frame (anchor ``chest``): no choice depends on the robot or the world.
 """
 
 import numpy as np
@@ -47,7 +48,8 @@ class OpenDrawer(RLBenchEnv):
         handle = self.chest.handle_pose(self.drawer)
         grasp = sapien.Pose(p=handle.p, q=(self.task_pose * HORIZONTAL_GRASP).q)
         out_y = self.task_pose.to_transformation_matrix()[:3, 1]  # the task's +y in the world
-        yield Waypoint(sapien.Pose(grasp.p + 0.087 * out_y, grasp.q), gripper=1.0, name="pre_grasp")
-        yield Waypoint(grasp, gripper=0.0, name="grasp")
+        chest = self.chest.articulation.name  # every pose is rigid in the chest's frame (its root is the task's)
+        yield Waypoint(sapien.Pose(grasp.p + 0.087 * out_y, grasp.q), gripper=1.0, name="pre_grasp", anchor=chest)
+        yield Waypoint(grasp, gripper=0.0, name="grasp", anchor=chest)
         yield Waypoint(sapien.Pose(grasp.p + 0.237 * out_y, grasp.q), ignore_collisions=True, linear=True,
-                       name="pull")
+                       name="pull", anchor=chest)
