@@ -16,6 +16,9 @@ Deviations: our handle stands 4.5 cm proud of the drawer's inner front face (RLB
 lies 5.9 cm behind it) rather than to the handle. The chest top is 2 mm lower than RLBench's, so
 the block rests at z 0.487 instead of 0.489. The top-down grasps close the fingers along the
 task's x so the open fingers clear the drawer's front panel at the drop.
+Frames: the block's three poses are fixed in its frame (anchor ``item``; it rests unturned in the
+task frame, so the task-frame finger direction is its own), the others in the chest's (``chest``);
+no choice depends on the robot or the world.
 Grasping: RLBench attaches the grasped object to the gripper when the fingers close on it; here the
 fingers hold it by friction alone (a real grasp, which can slip), as in every task of this suite.
 """
@@ -84,18 +87,19 @@ class PutItemInDrawer(RLBenchEnv):
         horizontal = (task * HORIZONTAL_GRASP).q
         # The drawer's front panel when pulled out to PULL (drawer link origin + PULL along +y).
         front = self.chest.drawers[self.variation].pose.sp.p + PULL * out_y
-        yield Waypoint(high, name="high")
-        yield Waypoint(sapien.Pose(handle + 0.087 * out_y, horizontal), name="pre_handle")
-        yield Waypoint(sapien.Pose(handle, horizontal), gripper=0.0, name="grasp_handle")
+        chest, item_name = self.chest.articulation.name, self.item.name
+        yield Waypoint(high, name="high", anchor=chest)
+        yield Waypoint(sapien.Pose(handle + 0.087 * out_y, horizontal), name="pre_handle", anchor=chest)
+        yield Waypoint(sapien.Pose(handle, horizontal), gripper=0.0, name="grasp_handle", anchor=chest)
         yield Waypoint(sapien.Pose(handle + PULL * out_y, horizontal), gripper=1.0, ignore_collisions=True,
-                       name="pull")
-        yield Waypoint(sapien.Pose(handle + BACK_OFF * out_y, horizontal), name="back_off")
-        yield Waypoint(high, name="high")
+                       name="pull", anchor=chest)
+        yield Waypoint(sapien.Pose(handle + BACK_OFF * out_y, horizontal), name="back_off", anchor=chest)
+        yield Waypoint(high, name="high", anchor=chest)
         item = self.item.pose.sp.p
-        yield Waypoint(sapien.Pose(item + 0.086 * up, down), name="above_item")
-        yield Waypoint(sapien.Pose(item + 0.011 * up, down), gripper=0.0, name="grasp_item")
-        yield Waypoint(sapien.Pose(item + 0.086 * up, down), name="lift")
-        yield Waypoint(high, name="high")
+        yield Waypoint(sapien.Pose(item + 0.086 * up, down), name="above_item", anchor=item_name)
+        yield Waypoint(sapien.Pose(item + 0.011 * up, down), gripper=0.0, name="grasp_item", anchor=item_name)
+        yield Waypoint(sapien.Pose(item + 0.086 * up, down), name="lift", anchor=item_name)
+        yield Waypoint(high, name="high", anchor=chest)
         drop = front - DROP_BEHIND_FRONT * out_y
         drop[2] = handle[2] + DROP_ABOVE_HANDLE
-        yield Waypoint(sapien.Pose(drop, down), gripper=1.0, name="drop")
+        yield Waypoint(sapien.Pose(drop, down), gripper=1.0, name="drop", anchor=chest)
