@@ -5,7 +5,7 @@ strawberry jello, soup, tuna, spam, coffee, mustard, sugar.
 Randomisation: all nine items are sampled on one boundary in front of the cupboard (task x
 -0.26 .. -0.03, y -0.36 .. 0.36; yaw +-pi, centres at least 0.1 m apart, footprints apart; a
 fresh boundary when one fills up), the target first; a taller item is re-sampled where it would
-stand under the hand's body over the target (fingers across the target's y, 1 cm margin).
+stand under the hand's body over the target (the expert's finger line, 1 cm margin).
 Whole-task yaw in [-1, 1] rad.
 Scene (RLBench's model is unavailable; this is our design): nine dynamic items standing upright,
 each at most 7 cm across the axis the fingers close on: boxes of crackers (12 x 5 x 14 cm),
@@ -21,13 +21,17 @@ Success: nothing grasped AND the item overlaps the ``success`` box on the bottom
 interior's floor area, 0.10 m tall).
 Expert (5 waypoints; RLBench's are unknown beyond wp1 being the item's grasp point): 10 cm above
 the item's grasp point, open; top-down at the grasp point (2 cm under the top, half way up
-short items), fingers across the item, close (ignore_collisions); lift to 5 cm above the entry
-height (ignore_collisions); 12 cm in front of the cupboard at the entry height (item bottom
-1.5 cm above the shelf), the fingers closing along the task's y; straight in to 8 cm behind
-the front (linear, ignore_collisions), open. A box is gripped across its thin side; a can along
-the one of 12 finger lines that keeps the hand's body farthest from taller items nearby. Of the
-two hand yaws for that line (flipped by pi) the expert takes the one that keeps the wrist joint
-centred over the turn to the cupboard.
+short items), close (ignore_collisions); lift to 5 cm above the entry height (ignore_collisions);
+the item's bottom 1.5 cm above the shelf 12 cm in front of the cupboard; straight in to 8 cm
+behind the front (linear, ignore_collisions), open. The first three are rigid in the item's frame
+(anchor: the item), the last two in the cupboard's (anchor ``cupboard``): there the hand's yaw is
+the task's (fingers closing along the cupboard's width) and the TCP follows from the item's pose
+in the hand, measured once held. Grasp rule, in the item's visible geometry: a box (or the
+bottle) is gripped across its thin side, of the two grasps on that finger line (the item looks
+the same turned by pi) the one that turns the hand least (at most pi/2) to its pose in the
+cupboard; a can, the same from every side, with the fingers already along the cupboard's width
+(no turn). A placement whose waypoints the arm cannot reach is re-drawn at reset (the base
+class's reachability check), e.g. a task yaw that would put the wrist past its limit on the turn.
 Deviations: RLBench samples the items over its whole workspace; ours lie on the table in front
 of the cupboard (a spot under or behind it could not be reached). The sizes and colours are ours.
 RLBench attaches a grasped item; here the pads hold it by friction. Our highest keyframe (the
@@ -45,7 +49,7 @@ import sapien
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.blocks import sensor_box
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped
-from polarnet_ms.sim.poses import task_local, wrist_centred_yaw, yaw_of, yaw_pose
+from polarnet_ms.sim.poses import pose_in_hand, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.shelves import CUPBOARD, GROCERIES, build_cupboard, build_grocery
 from polarnet_ms.sim.spawn import BoundaryError, SpawnBoundary
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
@@ -61,7 +65,6 @@ BEFORE_FRONT, BEHIND_FRONT = 0.12, 0.08
 # The Panda hand's body above a top-down TCP: half extents along the finger line and across it,
 # and its bottom's height over the TCP.
 HAND_HALF_ALONG, HAND_HALF_ACROSS, HAND_BOTTOM = 0.104, 0.032, 0.038
-CAN_YAWS = 12                      # hand yaws tried around a can (every 15 deg)
 HAND_MARGIN = 0.01                 # spawn: taller items keep this clear of the hand over the target
 
 
@@ -84,6 +87,13 @@ def hand_clearance(yaw: float, grasp, others) -> float:
         gap = min(gap, max(abs(d @ along) - HAND_HALF_ALONG, abs(d[0] * along[1] - d[1] * along[0]) - HAND_HALF_ACROSS)
                   - reach)
     return float(gap)
+
+
+def hand_line_yaw(item_yaw: float, shape) -> float:
+    """Task-frame yaw, modulo pi, of the top-down hand grasping an item of task-frame yaw
+    ``item_yaw`` (its fingers close along yaw + pi/2): across a box's (or the bottle's) y; along
+    the cupboard's width for a can, which looks the same from every side."""
+    return 0.0 if shape.kind == "can" else float(item_yaw)
 
 
 @register_task("PutGroceriesInCupboard-v1")
@@ -143,7 +153,7 @@ class PutGroceriesInCupboard(RLBenchEnv):
                 return xy, yaw
             (txy, tyaw), tshape = target
             grasp = np.array([*txy, tshape.grasp_height])
-            if hand_clearance(tyaw, grasp, [(np.array([*xy, 0.0]), shape)]) > HAND_MARGIN:
+            if hand_clearance(hand_line_yaw(tyaw, tshape), grasp, [(np.array([*xy, 0.0]), shape)]) > HAND_MARGIN:
                 return xy, yaw
             boundary.placed.pop()
         raise BoundaryError("no spot clear of the hand")
@@ -152,28 +162,27 @@ class PutGroceriesInCupboard(RLBenchEnv):
         return list(self.items)
 
     def expert(self):
-        up = np.array([0.0, 0.0, 1.0])
         item, shape = self.items[self.variation], GROCERIES[GROCERY_NAMES[self.variation]]
+        name = item.name
         bottom = item.pose.sp.p
         task_yaw = yaw_of(self.task_pose)
+        # In the cupboard the hand's yaw is the task's (fingers along the cupboard's width): one
+        # pose in its frame. Of the two top-down grasps on the item's finger line (the item looks
+        # the same turned by pi), the one that reaches it with the smaller turn (<= pi/2).
+        line = task_yaw + hand_line_yaw(yaw_of(item.pose.sp) - task_yaw, shape)
+        grasp_yaw = task_yaw - half_turn(task_yaw - line)
+        down, placed = (yaw_pose([0, 0, 0], grasp_yaw) * TOP_DOWN).q, (yaw_pose([0, 0, 0], task_yaw) * TOP_DOWN).q
+        grasp = sapien.Pose(bottom + [0.0, 0.0, shape.grasp_height], down)
+        yield Waypoint(raised(grasp, ABOVE), gripper=1.0, name="above_item", anchor=name)
+        yield Waypoint(grasp, gripper=0.0, ignore_collisions=True, name="grasp", anchor=name)
         entry_z = self.task_pose.p[2] + CUPBOARD.shelf_z + ENTRY_GAP + shape.grasp_height
-        before = task_local(self.task_pose, (CUPBOARD.front_x - BEFORE_FRONT, 0.0, 0.0)).p
-        inside = task_local(self.task_pose, (CUPBOARD.front_x + BEHIND_FRONT, 0.0, 0.0)).p
-        grasp = bottom + shape.grasp_height * up
-        # Hand yaw = the item's: fingers across its y. Around a can, the yaw that keeps the hand's
-        # body farthest from the taller items nearby. At the shelf, the task's yaw (fingers along its y).
-        hand_yaw = yaw_of(item.pose.sp)
-        if shape.kind == "can":
-            others = [(o.pose.sp.p, GROCERIES[n]) for n, o in zip(GROCERY_NAMES, self.items) if o is not item]
-            candidates = hand_yaw + np.pi * np.arange(CAN_YAWS) / CAN_YAWS
-            hand_yaw = float(max(candidates, key=lambda yaw: hand_clearance(yaw, grasp, others)))
-        turn = half_turn(task_yaw - hand_yaw)
-        grasp_yaw = wrist_centred_yaw(hand_yaw, (bottom + inside) / 2, turn)
-        down, placed = (yaw_pose([0, 0, 0], grasp_yaw) * TOP_DOWN).q, (yaw_pose([0, 0, 0], grasp_yaw + turn) * TOP_DOWN).q
-        yield Waypoint(sapien.Pose(grasp + ABOVE * up, down), gripper=1.0, name="above_item")
-        yield Waypoint(sapien.Pose(grasp, down), gripper=0.0, ignore_collisions=True, name="grasp")
-        lift = np.array([*grasp[:2], entry_z + LIFT])
-        yield Waypoint(sapien.Pose(lift, down), ignore_collisions=True, name="lift")
-        yield Waypoint(sapien.Pose([*before[:2], entry_z], placed), name="before_cupboard")
-        yield Waypoint(sapien.Pose([*inside[:2], entry_z], placed), gripper=1.0, ignore_collisions=True, linear=True,
-                       name="into_cupboard")
+        yield Waypoint(raised(grasp, entry_z + LIFT - grasp.p[2]), ignore_collisions=True, name="lift", anchor=name)
+        # The item's bottom ENTRY_GAP over the shelf, in front of the cupboard then inside it; the
+        # TCP from the item's pose in the hand (measured once held).
+        for label, x, extra in (("before_cupboard", CUPBOARD.front_x - BEFORE_FRONT, {}),
+                                ("into_cupboard", CUPBOARD.front_x + BEHIND_FRONT,
+                                 dict(gripper=1.0, ignore_collisions=True, linear=True))):
+            at = task_local(self.task_pose, (x, 0.0, CUPBOARD.shelf_z + ENTRY_GAP)).p
+            in_hand = pose_in_hand(self.agent, item, grasp).p
+            tcp = at - sapien.Pose(q=placed).to_transformation_matrix()[:3, :3] @ in_hand
+            yield Waypoint(sapien.Pose(tcp, placed), name=label, anchor=self.cupboard.name, **extra)

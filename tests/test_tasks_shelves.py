@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import sapien
 
-from polarnet_ms.sim.poses import task_local
+from polarnet_ms.sim.poses import task_local, yaw_of
 from polarnet_ms.sim.shelves import BOTTLE, CUPBOARD, GROCERIES, RACK
 from task_defs.place_wine_at_rack_location import PlaceWineAtRackLocation
 from task_defs.put_groceries_in_cupboard import GROCERY_NAMES, PutGroceriesInCupboard, hand_clearance
@@ -112,15 +112,59 @@ def test_groceries_success_on_the_shelf_not_in_front(make_env, variation):
     assert not base.success_condition()  # held in front of the shelf's edge
 
 
+def _expert_at_reset(base) -> dict:
+    """The expert's waypoints for the scene as reset, by name, each with its anchor's pose."""
+    entities = {**base.scene.actors, **base.scene.articulations}
+    return {wp.name: (wp, entities[wp.anchor].pose.sp) for wp in base.expert()}
+
+
+def _closing_yaw(pose: sapien.Pose) -> float:
+    """Yaw (rad) of a top-down TCP's closing axis (its y) in the frame ``pose`` is expressed in."""
+    y = pose.to_transformation_matrix()[:3, 1]
+    return float(np.arctan2(y[1], y[0]))
+
+
+def _spread(angles, period: float) -> float:
+    """Largest distance (rad) of ``angles`` modulo ``period`` from the first of them."""
+    d = (np.asarray(angles) - angles[0] + period / 2) % period - period / 2
+    return float(np.abs(d).max())
+
+
 def test_groceries_spawn_keeps_the_hand_clear_over_the_target(make_env):
     env = make_env("put_groceries_in_cupboard")
     base = env.unwrapped
     for seed in range(6):
         env.reset(seed=seed)
         target = base.items[base.variation]
-        shape = GROCERIES[GROCERY_NAMES[base.variation]]
-        grasp = target.pose.sp.p + [0.0, 0.0, shape.grasp_height]
+        grasp = _expert_at_reset(base)["grasp"][0].pose
         others = [(item.pose.sp.p, GROCERIES[name]) for name, item in zip(GROCERY_NAMES, base.items)
                   if item is not target]
-        yaw = 2 * np.arctan2(target.pose.sp.q[3], target.pose.sp.q[0])   # items stand upright
-        assert hand_clearance(float(yaw), grasp, others) > 0.005, seed
+        assert hand_clearance(yaw_of(grasp), grasp.p, others) > 0.005, seed
+
+
+@pytest.mark.parametrize("variation", [0, 3, 7])   # a box, a can, the bottle
+def test_groceries_waypoints_are_rigid_in_the_item_and_the_cupboard(make_env, variation):
+    """No grasp flips between scenes: each waypoint is one pose in its anchor's frame, modulo what
+    the item's look cannot tell apart (a box turned by pi; a can at any yaw, gripped along the
+    cupboard's width)."""
+    env = make_env("put_groceries_in_cupboard")
+    base = env.unwrapped
+    shape = GROCERIES[GROCERY_NAMES[variation]]
+    seen = {}
+    for seed in range(10):
+        env.reset(seed=seed, options={"variation": variation})
+        assert base.reset_feasible
+        waypoints = _expert_at_reset(base)
+        assert [wp.anchor for wp, _ in waypoints.values()] == [base.items[variation].name] * 3 + ["cupboard"] * 2
+        for name, (wp, anchor) in waypoints.items():
+            seen.setdefault(name, []).append(_closing_yaw(anchor.inv() * wp.pose))
+        cupboard = waypoints["into_cupboard"][1]
+        seen.setdefault("grasp_in_cupboard", []).append(_closing_yaw(cupboard.inv() * waypoints["grasp"][0].pose))
+    for name in ("before_cupboard", "into_cupboard"):
+        assert _spread(seen[name], 2 * np.pi) < np.deg2rad(0.5), name
+    if shape.kind == "can":
+        assert _spread(seen["grasp_in_cupboard"], 2 * np.pi) < np.deg2rad(0.5)   # no turn
+    else:
+        assert _spread(seen["grasp"], np.pi) < np.deg2rad(0.5)                   # across the item's y
+        turns = np.asarray(seen["grasp_in_cupboard"]) - seen["into_cupboard"][0]
+        assert np.all(np.abs((turns + np.pi) % (2 * np.pi) - np.pi) <= np.pi / 2 + 1e-6)   # the nearer of the two
