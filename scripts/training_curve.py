@@ -21,7 +21,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import torch
+
+from polarnet_ms.checkpoint import load_checkpoint
 
 
 def checkpoints(run: Path, every: int, steps: set[int]) -> list[tuple[int, Path]]:
@@ -129,7 +130,7 @@ def main() -> None:
                if (s, c) not in chosen and earlier_report(args.run / "eval" / f"step_{s}-{args.collisions}", args)]
     for step, ckpt in sorted(chosen + earlier):
         report = evaluate(ckpt, args.run / "eval" / f"step_{step}-{args.collisions}", args)
-        wall = clock.get(step) or torch.load(ckpt, map_location="cpu", weights_only=False).get("wall_s", np.nan)
+        wall = clock.get(step) or load_checkpoint(ckpt).get("wall_s", np.nan)
         per = report["per_task"]
         points.append(dict(step=step, wall_h=wall / 3600, success={t: per[t]["success_rate"] for t in tasks},
                            ci95={t: per[t]["ci95"] for t in tasks},

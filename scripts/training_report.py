@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -96,10 +97,13 @@ def main() -> None:
     p.add_argument("--ckpt", type=Path, default=None, help="checkpoint to test (default RUN/last.pt)")
     p.add_argument("--png", type=Path, default=None)
     args = p.parse_args()
-    import torch
+    from polarnet_ms.checkpoint import CheckpointError, load_checkpoint
 
     ckpt = args.ckpt or args.run / "last.pt"
-    ck = torch.load(ckpt, map_location="cpu", weights_only=False)
+    try:
+        ck = load_checkpoint(ckpt)   # tensors and plain data only: nothing in the file runs
+    except CheckpointError as e:
+        sys.exit(f"error: {e}")
     curves = loss_curves(args.run / "tb")
     if args.png:
         plot(curves, args.png, f"PolarNet width {ck['model_config']['width']}, {ck['step']} steps, tasks {ck['tasks']}")
