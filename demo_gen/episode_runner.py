@@ -10,7 +10,7 @@ import torch
 
 from polarnet_ms.data.dataset import EpisodeRecord
 from polarnet_ms.data.episode import Episode
-from polarnet_ms.data.keysteps import discover_keysteps, match_waypoints
+from polarnet_ms.data.keysteps import discover_keysteps, match_waypoints, waypoint_of_keysteps
 from polarnet_ms.planning.executor import ArmExecutor, PlanningError, planner_rng
 from polarnet_ms.sim.spawn import BoundaryError
 
@@ -40,7 +40,8 @@ def run_demo(env: TrajectoryRecorder, task: str, seed: int, variation: int | Non
         return DemoResult(seed, base.variation, False, "reset_infeasible",
                           stats=dict(placement_attempts=base.placement_attempts))
     executor = ArmExecutor(env, planner_rng(seed))
-    waypoint_frames, motion_ends, settled_frames, names, planning_ms, planners = [], [], [], [], 0.0, []
+    waypoint_frames, motion_ends, settled_frames, planning_ms, planners = [], [], [], 0.0, []
+    reached = []  # the waypoints executed, in order
     # RLBench's arm tracks its path exactly and it records no frames while the gripper actuates;
     # our PD-driven arm settles for a few steps at each goal. Both kinds of frames are hidden from
     # keystep discovery, which otherwise sees extra "stops".
@@ -55,7 +56,7 @@ def run_demo(env: TrajectoryRecorder, task: str, seed: int, variation: int | Non
             waypoint_frames.append(arrival)
             motion_ends.append(arrival - report.settle_steps)
             settled_frames.append(len(env.actions))
-            names.append(waypoint.name)
+            reached.append(waypoint)
             planning_ms += report.timings_ms["plan"] + report.timings_ms["timing"]
             planners.append(report.planner)
     except PlanningError as exc:
@@ -75,18 +76,28 @@ def run_demo(env: TrajectoryRecorder, task: str, seed: int, variation: int | Non
     found = discover_keysteps(np.asarray(env.joint_velocities)[observed], np.asarray(env.gripper_open)[observed])
     keys = [int(observed[i]) for i in found]
     check = match_waypoints(keys, motion_ends, settled_frames)
+    targets = [None] + [reached[i] for i in waypoint_of_keysteps(keys, motion_ends, settled_frames)[1:]]
+    anchors = [wp.anchor if wp is not None else "" for wp in targets]
+    anchor_poses = np.full((len(keys), 7), np.nan)
     keysteps = []
     capture_ms = []
-    for frame in keys:
+    for j, frame in enumerate(keys):
         base.set_state_dict({k: _as_tensor(v) for k, v in env.state_at(frame).items()})
+        if j + 1 < len(keys) and anchors[j + 1]:
+            anchor_poses[j + 1] = base.entity_pose(anchors[j + 1])   # the scene the policy sees at keystep j
         tc = time.perf_counter()
-        keysteps.append(base.capture(env.gripper_open[frame], frame=frame))
+        keystep = base.capture(env.gripper_open[frame], frame=frame)
+        keystep.ignore_collisions = float(targets[j] is not None and targets[j].ignore_collisions)
+        keysteps.append(keystep)
         capture_ms.append((time.perf_counter() - tc) * 1e3)
     stats.update(capture_ms=capture_ms, keysteps=len(keys), keystep_check=check, total_s=time.perf_counter() - t0)
     episode = Episode(task=task, variation=base.variation, seed=seed,
                       instructions=type(base).instructions(base.variation), keysteps=keysteps)
     record = EpisodeRecord(episode=episode, actions=np.stack(env.actions), env_states=env.stacked_states(),
-                           success=np.asarray(env.success), waypoint_frames=waypoint_frames, waypoint_names=names,
+                           success=np.asarray(env.success), waypoint_frames=waypoint_frames,
+                           waypoint_names=[wp.name for wp in reached],
+                           keystep_waypoints=[wp.name if wp is not None else "" for wp in targets],
+                           keystep_anchors=anchors, anchor_poses=anchor_poses,
                            info=dict(task=task, keystep_check=check, planners=planners,
                                      placement_attempts=base.placement_attempts))
     return DemoResult(seed, base.variation, True, "ok", record, stats)

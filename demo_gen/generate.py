@@ -44,8 +44,11 @@ class TaskJob:
         return self.task_dir / "parts"
 
     def settings(self) -> dict:
+        from polarnet_ms.sim.base_env import SCENE_RULES
+
         return dict(task=self.task, seed_start=self.seed_start,
-                    variation="all" if self.variation is None else self.variation, schema=SCHEMA)
+                    variation="all" if self.variation is None else self.variation, schema=SCHEMA,
+                    scene_rules=SCENE_RULES)
 
 
 def env_info(task: str) -> dict:
@@ -101,8 +104,13 @@ def _prepare(job: TaskJob) -> tuple[list[dict], set[int]]:
         raise GenerationError(f"cannot write to {job.task_dir} ({exc.strerror}); choose another --out") from exc
     settings_path = job.task_dir / "settings.json"
     if settings_path.exists():
-        previous = json.loads(settings_path.read_text())
-        if previous != job.settings():
+        previous, wanted = json.loads(settings_path.read_text()), job.settings()
+        for key in ("schema", "scene_rules"):
+            if previous.get(key) != wanted[key]:
+                raise GenerationError(
+                    f"{job.task_dir} was written under {key} {previous.get(key)!r}, this code writes "
+                    f"{wanted[key]!r}: its demos cannot be extended; delete it or use another --out")
+        if previous != wanted:
             raise GenerationError(
                 f"{job.task_dir} holds demos made with --seed-start {previous['seed_start']} --variation "
                 f"{previous['variation']}; rerun with those to resume or extend, or use another --out")

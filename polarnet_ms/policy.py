@@ -1,7 +1,9 @@
 """A trained PolarNet as a policy: keystep observation + instruction -> absolute world-frame action.
 
     policy = PolarNetPolicy.from_checkpoint("runs/x/last.pt")          # CPU by default
-    action = policy.act(keystep, instruction, step_id, task="close_jar")  # (8,) [x,y,z,qx,qy,qz,qw,open]
+    action = policy.act(keystep, instruction, step_id, task="close_jar")
+    # (9,) [x, y, z, qx, qy, qz, qw, open, ignore_collisions]; (8,) from a checkpoint without the
+    # collision head (pose and open state only, as the paper's model)
 
 Preprocessing is ``polarnet_ms.data.pointcloud`` with the checkpoint's config, as in training. ``task``
 selects the table rule (TASKS_KEEP_TABLE); it defaults to the checkpoint's task when it was trained on
@@ -39,7 +41,7 @@ class PolarNetPolicy:
     def from_checkpoint(cls, path: str, device: str = "cpu", seed: int = 0, precision: str = "auto") -> "PolarNetPolicy":
         ck = load_checkpoint(path)
         try:
-            model = PolarNet(PolarNetConfig(**ck["model_config"]))
+            model = PolarNet(PolarNetConfig.from_dict(ck["model_config"]))
             model.load_state_dict(ck["model"])
         except (TypeError, KeyError, RuntimeError) as e:
             raise CheckpointError(f"checkpoint {path} does not match this model code: {str(e).splitlines()[0]}") from None
@@ -72,6 +74,8 @@ class PolarNetPolicy:
                              torch.tensor([step_id], device=d), state.to(d), txt.to(d),
                              torch.ones(txt.shape[:2], dtype=torch.bool, device=d))
         out = {k: v.float() for k, v in out.items()}
-        open_ = float(torch.sigmoid(out["open_logit"][0]) > 0.5)
+        flags = [float(out["open_logit"][0] > 0)]
+        if "collision_logit" in out:
+            flags.append(float(out["collision_logit"][0] > 0))
         quat = out["quat"][0].double().cpu().numpy()
-        return np.concatenate([out["pos"][0].cpu().numpy(), quat / np.linalg.norm(quat), [open_]]).astype(np.float64)
+        return np.concatenate([out["pos"][0].cpu().numpy(), quat / np.linalg.norm(quat), flags]).astype(np.float64)

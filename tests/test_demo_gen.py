@@ -28,7 +28,7 @@ def test_dataset_contents(small_dataset):
             assert ep.instructions == task_defs.instructions(task, ep.variation)
             assert len(ep.keysteps) >= 3 and ep.keysteps[0].frame == 0
             assert ep.keysteps[0].gripper_open == 1.0
-            assert ep.actions().shape == (len(ep.keysteps) - 1, 8)
+            assert ep.actions().shape == (len(ep.keysteps) - 1, 9)
             for cam in ("left_shoulder", "right_shoulder", "wrist", "front"):
                 assert ep.keysteps[-1].cameras[cam].rgb.std() > 5  # a real image, not blank
             meta = ds.meta[i]

@@ -143,8 +143,10 @@ def test_euler_matches_scipy():
 
 @pytest.mark.parametrize("text_dim,expected", [(512, 14_150_537), (384, 14_085_001)])
 def test_parameter_count(text_dim, expected):
-    m = build_polarnet(width=64, num_layers=2, text_dim=text_dim)
+    m = build_polarnet(width=64, num_layers=2, text_dim=text_dim, collision_head=False)  # the paper's heads
     assert sum(p.numel() for p in m.parameters() if p.requires_grad) == expected
+    with_flag = build_polarnet(width=64, num_layers=2, text_dim=text_dim)  # + one output of the 768-wide MLP
+    assert sum(p.numel() for p in with_flag.parameters() if p.requires_grad) == expected + 768 + 1
     assert sum(p.numel() for p in m.encoder.parameters()) == 2_102_144
     assert sum(p.numel() for p in m.decoder.parameters()) == 1_658_624
     assert sum(p.numel() for p in m.fusion.transformer.parameters()) == 8_408_064
@@ -198,7 +200,7 @@ def _fit_fixed_batch(precision_bf16: bool, steps: int = 40) -> list[float]:
     args = inputs(b=8, n=256)
     target = torch.cat([torch.rand(8, 3) * 0.4 + torch.tensor([0.0, -0.2, 0.8]),
                         torch.nn.functional.normalize(torch.randn(8, 4, generator=torch.Generator().manual_seed(3)), dim=-1),
-                        (torch.arange(8) % 2).float().unsqueeze(1)], 1)
+                        (torch.arange(8) % 2).float().unsqueeze(1), (torch.arange(8) // 2 % 2).float().unsqueeze(1)], 1)
     geo = model.geometry(args[0])
     losses = []
     for _ in range(steps):

@@ -6,7 +6,7 @@ Layout of a cache directory (default ``<dataset>/polarnet_cache/pc-<config key>/
       fts     (sum_k N_k, C) float32  voxelised features of every keystep (before 2048-point sampling)
       offsets (K + 1,) int64          keystep k is fts[offsets[k]:offsets[k+1]]
       centers (K, 3) float32 m, radii (K,) float32 m
-      states  (K, 8) float32          [tcp xyz m, quat xyzw, open] at each keystep
+      states  (K, 9) float32          [tcp xyz m, quat xyzw, open, ignore_collisions] at each keystep
       info    json string             task, variation, seed, instructions
   meta.json             written last: version, task, episode count, point-cloud config
   text-<encoder>.pt     {instruction string: (L, D) float32 token features}, one entry per unique string
@@ -28,7 +28,7 @@ from ..jsonlog import write_json
 from .episode import Episode
 from .pointcloud import PointCloudConfig, process_keystep
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: states gained the ignore-collisions flag
 
 
 class CacheError(Exception):
@@ -56,7 +56,7 @@ def build_cache(episodes: Sequence[Episode], task: str, out: str | Path, cfg: Po
             offsets=np.cumsum([0] + [len(c.fts) for c in clouds]).astype(np.int64),
             centers=np.stack([c.center for c in clouds]).astype(np.float32),
             radii=np.array([c.radius for c in clouds], dtype=np.float32),
-            states=np.array([[*k.tcp_pose, k.gripper_open] for k in ep.keysteps], dtype=np.float32),
+            states=np.stack([k.state() for k in ep.keysteps]).astype(np.float32),
             info=np.array(json.dumps({"task": ep.task, "variation": ep.variation, "seed": ep.seed,
                                       "instructions": list(ep.instructions)})))
         with atomic_path(path) as tmp, tmp.open("wb") as f:
@@ -83,7 +83,7 @@ def load_episode(out: str | Path, i: int) -> dict:
     """-> dict of the arrays of ep_<i>.npz, ``info`` decoded."""
     path = Path(out) / f"ep_{i:06d}.npz"
     try:
-        with np.load(path) as z:
+        with np.load(path, allow_pickle=False) as z:  # arrays only: an object array is refused
             d = {k: z[k] for k in z.files}
     except (OSError, ValueError, KeyError) as e:
         raise CacheError(f"cannot read {path}: {e}") from None
@@ -91,10 +91,21 @@ def load_episode(out: str | Path, i: int) -> dict:
     return d
 
 
+def read_text_table(path: str | Path) -> dict[str, torch.Tensor]:
+    """A text-<encoder>.pt table, read as tensors and plain data only (nothing in the file runs)."""
+    try:
+        table = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # a foreign pickle (UnpicklingError), a truncated file, ...
+        raise CacheError(f"cannot read {path} ({type(e).__name__}): delete it to encode the instructions again") from None
+    if not isinstance(table, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in table.items()):
+        raise CacheError(f"{path} is not a table of instruction features: delete it to encode the instructions again")
+    return table
+
+
 def text_cache(out: str | Path, encoder, strings: list[str]) -> dict[str, torch.Tensor]:
     """{string: (L, D)} for ``strings``, encoding only the ones not yet in text-<encoder>.pt."""
     path = Path(out) / f"text-{encoder.name}.pt"
-    table = torch.load(path) if path.exists() else {}
+    table = read_text_table(path) if path.exists() else {}
     missing = sorted(set(strings) - set(table))
     for s in tqdm(missing, desc="instructions", unit="str", disable=not missing):
         table[s] = encoder.one(s)

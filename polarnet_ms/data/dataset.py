@@ -19,7 +19,7 @@ from ..atomic import atomic_path
 from ..jsonlog import write_json
 from .episode import CameraFrame, Episode, Keystep
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 SCHEMA = f"polarnet-ms/dataset/{SCHEMA_VERSION}"
 TRAJECTORY = "trajectory"
 
@@ -37,6 +37,12 @@ class EpisodeRecord:
     success: np.ndarray                 # (T,) bool, env success after each step
     waypoint_frames: list[int]          # frame at which each expert waypoint was reached (after its gripper action)
     waypoint_names: list[str]
+    # Per keystep (K): the waypoint it reached ("" at keystep 0), the entity that waypoint is rigid in
+    # ("" if not declared) and that entity's world pose (7,) xyzw at the *previous* keystep, when the
+    # policy observes the scene it acts on (NaN at keystep 0 or without an anchor).
+    keystep_waypoints: list[str] = field(default_factory=list)
+    keystep_anchors: list[str] = field(default_factory=list)
+    anchor_poses: np.ndarray | None = None
     info: dict = field(default_factory=dict)  # extra per-episode facts (timings, keystep check, ...)
 
 
@@ -54,6 +60,7 @@ def _write_keysteps(group: h5py.Group, keysteps: list[Keystep]) -> None:
     group.create_dataset("tcp_pose", data=np.stack([k.tcp_pose for k in keysteps]))
     group.create_dataset("gripper_open", data=np.array([k.gripper_open for k in keysteps], dtype=np.float32))
     group.create_dataset("qpos", data=np.stack([k.qpos for k in keysteps]))
+    group.create_dataset("ignore_collisions", data=np.array([k.ignore_collisions for k in keysteps], dtype=np.uint8))
     for name in keysteps[0].cameras:
         cam = group.create_group(f"cameras/{name}")
         frames = [k.cameras[name] for k in keysteps]
@@ -73,6 +80,7 @@ def _episode_json(record: EpisodeRecord, episode_id: int, control_mode: str) -> 
         success=bool(record.success[-1]) if len(record.success) else False,
         variation=ep.variation, instructions=ep.instructions,
         keystep_frames=[k.frame for k in ep.keysteps],
+        keystep_waypoints=list(record.keystep_waypoints), keystep_anchors=list(record.keystep_anchors),
         waypoint_frames=list(record.waypoint_frames), waypoint_names=list(record.waypoint_names),
         info=record.info,
     )
@@ -91,6 +99,8 @@ def write_part(path: Path, record: EpisodeRecord, env_info: dict) -> None:
             g.create_dataset("truncated", data=np.zeros(len(record.actions), dtype=bool))
             _write_tree(g.create_group("env_states"), record.env_states)
             _write_keysteps(g.create_group("keysteps"), record.episode.keysteps)
+            if record.anchor_poses is not None:
+                g.create_dataset("keysteps/anchor_pose", data=np.asarray(record.anchor_poses, dtype=np.float64))
             g.attrs["task"] = record.episode.task
             g.attrs["variation"] = record.episode.variation
             g.attrs["seed"] = record.episode.seed
@@ -145,7 +155,8 @@ def _read_keysteps(group: h5py.Group) -> list[Keystep]:
                                      intrinsic=c["intrinsic"][i], cam2world=c["cam2world"][i])
                    for name, c in cams.items()}
         out.append(Keystep(cameras=cameras, tcp_pose=group["tcp_pose"][i], gripper_open=float(group["gripper_open"][i]),
-                           qpos=group["qpos"][i], frame=int(frame)))
+                           qpos=group["qpos"][i], frame=int(frame),
+                           ignore_collisions=float(group["ignore_collisions"][i])))
     return out
 
 
@@ -188,6 +199,17 @@ class DemoDataset:
             raise DatasetError(f"corrupt episode {i} in {self.path} ({exc}); regenerate the dataset") from exc
         return Episode(task=self.task, variation=int(ep["variation"]), seed=int(ep["episode_seed"]),
                        instructions=list(ep["instructions"]), keysteps=keysteps)
+
+    def keystep_array(self, i: int, name: str) -> np.ndarray:
+        """Episode ``i``'s ``keysteps/<name>`` array without decoding its images, e.g. ``tcp_pose`` or
+        ``anchor_pose``: (K, 7) world pose [x, y, z, qx, qy, qz, qw] of the entity each keystep's target is
+        rigid in, observed at the previous keystep (NaN rows where none; names in
+        ``meta[i]["keystep_anchors"]``)."""
+        ep = self.meta[i]
+        try:
+            return self._file[f"traj_{ep['episode_id']}/keysteps/{name}"][()]
+        except KeyError as exc:
+            raise DatasetError(f"corrupt episode {i} in {self.path} ({exc}); regenerate the dataset") from exc
 
     def close(self) -> None:
         self._file.close()

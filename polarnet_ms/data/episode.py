@@ -46,6 +46,13 @@ class Keystep:
     gripper_open: float              # 1.0 open, 0.0 closed
     qpos: np.ndarray                 # (9,) float64 Panda joints (7 arm + 2 fingers), radians / metres
     frame: int                       # index of this keystep in the episode's control steps
+    # The motion that reached this keystep ignored collisions (RLBench's per-waypoint flag; 0.0 at
+    # keystep 0 and wherever unknown). It belongs to the action that targets this keystep.
+    ignore_collisions: float = 0.0
+
+    def state(self) -> np.ndarray:
+        """(9,) ``[x, y, z, qx, qy, qz, qw, open, ignore_collisions]``: this keystep as an action target."""
+        return np.array([*self.tcp_pose, self.gripper_open, self.ignore_collisions], dtype=np.float64)
 
 
 @dataclass
@@ -57,9 +64,10 @@ class Episode:
     keysteps: list[Keystep] = field(default_factory=list)
 
     def actions(self) -> np.ndarray:
-        """(K-1, 8) float64 keystep targets: for keystep k, the TCP pose and open state at keystep k+1.
+        """(K-1, 9) float64 keystep targets: for keystep k, the TCP pose, open state and collision flag
+        of keystep k+1.
 
-        Row layout ``[x, y, z, qx, qy, qz, qw, open]``: the action every agent hands the evaluator (docs/DATASET.md).
+        Row layout ``[x, y, z, qx, qy, qz, qw, open, ignore_collisions]``: PerAct's action, what every
+        agent hands the evaluator (docs/DATASET.md).
         """
-        nxt = self.keysteps[1:]
-        return np.array([[*k.tcp_pose, k.gripper_open] for k in nxt], dtype=np.float64)
+        return np.array([k.state() for k in self.keysteps[1:]], dtype=np.float64)

@@ -47,3 +47,15 @@ def match_waypoints(keysteps: list[int], arrivals: list[int], settled: list[int]
     matched = sum(bool(np.any((ks >= lo) & (ks <= hi))) for lo, hi in windows)
     extra = sum(not any(lo <= k <= hi for lo, hi in windows) for k in ks)
     return dict(waypoints=len(windows), matched=int(matched), extra_keysteps=int(extra))
+
+
+def waypoint_of_keysteps(keysteps: list[int], arrivals: list[int], settled: list[int], tolerance: int = 3) -> list[int]:
+    """For each keystep after frame 0, the index of the waypoint whose motion reached it: the first
+    waypoint whose ``[arrival - tolerance, settled + tolerance]`` window holds the keystep, else (an
+    extra keystep, mid-motion) the first waypoint not yet settled by then; -1 for frame 0."""
+    out = [-1]
+    for k in keysteps[1:]:
+        inside = [i for i, (a, s) in enumerate(zip(arrivals, settled)) if a - tolerance <= k <= s + tolerance]
+        pending = [i for i, s in enumerate(settled) if s >= k]
+        out.append(inside[0] if inside else (pending[0] if pending else len(settled) - 1))
+    return out

@@ -85,5 +85,5 @@ def make_episode(seed: int, res: int = 64, task: str = "pick_red_block") -> Epis
         cams = {name: render(fixed[name], res, held) for name in fixed}
         cams["wrist"] = render(look_at(tcp + [0.0, 0.0, 0.08], tcp - [0.05, 0.0, 1.0]), res, held)
         keysteps.append(Keystep({n: cams[n] for n in CAMERAS}, np.concatenate([tcp, DOWN]), open_,
-                                np.zeros(9), frame=10 * i))
+                                np.zeros(9), frame=10 * i, ignore_collisions=float(i == 2)))  # descent onto the block
     return Episode(task, 0, seed, list(INSTRUCTIONS), keysteps)

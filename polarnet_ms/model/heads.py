@@ -2,6 +2,8 @@
 
 Position: a heatmap over the N_0 input points plus per-point offsets, in the normalised frame, then
 un-normalised to world metres. Rotation and open state: from the max-pooled pre-decoder fused features.
+The same MLP can also predict PerAct's ignore-collisions flag, a logit trained like the open state
+(an addition to the paper's head, which predicts pose and open state only).
 """
 
 from __future__ import annotations
@@ -28,12 +30,15 @@ class PositionHead(nn.Module):
 
 
 class RotationOpenHead(nn.Module):
-    def __init__(self, c_in: int, dropout: float = 0.0):
+    """Quaternion, open logit and (with ``collision``) an ignore-collisions logit, from one MLP."""
+
+    def __init__(self, c_in: int, dropout: float = 0.0, collision: bool = False):
         super().__init__()
         self.mlp = nn.Sequential(nn.Linear(c_in, c_in // 2), nn.LeakyReLU(0.02), nn.Dropout(dropout),
-                                 nn.Linear(c_in // 2, 5))
+                                 nn.Linear(c_in // 2, 6 if collision else 5))
 
     def forward(self, fused):
-        # fused (B, M, 24w) -> quaternion (B, 4) xyzw unit norm, open logit (B,)
-        out = self.mlp(fused.amax(dim=1))                                   # (B, 5)
-        return F.normalize(out[:, :4], dim=-1), out[:, 4]
+        # fused (B, M, 24w) -> quaternion (B, 4) xyzw unit norm, open logit (B,), collision logit (B,) or None
+        out = self.mlp(fused.amax(dim=1))                                   # (B, 5 or 6)
+        collision = out[:, 5] if out.shape[1] > 5 else None
+        return F.normalize(out[:, :4], dim=-1), out[:, 4], collision

@@ -3,7 +3,7 @@
     fts (B, N, C) ──stem+4 SA──► f0..f4 ──┬─► f4 (B, M=N/16, 16w)
                                           └─► Fusion(f4, p4, step, gripper state, text) ─► ctx (B, M, 8w)
     fused = [f4 ‖ ctx] (B, M, 24w) ──4 FP──► f0' (B, N, w) ──► PositionHead ─► xyz (world m)
-    fused ──max over M──► RotationOpenHead ─► quaternion xyzw, open logit
+    fused ──max over M──► RotationOpenHead ─► quaternion xyzw, open logit (, ignore-collisions logit)
 
 Features are channels-last throughout. Input channels 0..2 are the normalised positions ((xyz - center) / radius); the other channels are the
 optional features of ``polarnet_ms.data.pointcloud`` (rgb, normal, height).
@@ -35,6 +35,12 @@ class PolarNetConfig:
     nsample: int = 32
     heatmap_temp: float = 0.1
     dropout: float = 0.0       # head dropout (MODEL.dropout)
+    collision_head: bool = True  # also predict PerAct's ignore-collisions flag (not in the paper's head)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PolarNetConfig":
+        """The config a checkpoint stored; checkpoints from before the collision head have none."""
+        return cls(**{"collision_head": False, **d})
 
 
 class PolarNet(nn.Module):
@@ -46,7 +52,7 @@ class PolarNet(nn.Module):
         self.fusion = Fusion(16 * w, 8 * w, cfg.text_dim, cfg.num_layers, cfg.nhead, cfg.max_steps)
         self.decoder = PointNextDecoder([w, 2 * w, 4 * w, 8 * w, 24 * w])
         self.position = PositionHead(w, cfg.heatmap_temp, cfg.dropout)
-        self.rotation = RotationOpenHead(24 * w, cfg.dropout)
+        self.rotation = RotationOpenHead(24 * w, cfg.dropout, cfg.collision_head)
 
     def geometry(self, fts: torch.Tensor) -> Geometry:
         """fts (B, N, C) -> sampling/grouping indices (what the data loader may precompute)."""
@@ -62,8 +68,11 @@ class PolarNet(nn.Module):
         fused = torch.cat([feats[4], ctx], dim=-1)                          # (B, M, 24w)
         f0 = self.decoder(feats[:4] + [fused], geo)                         # (B, N, w)
         pos, heat = self.position(f0, geo.pos[0], center, radius)
-        quat, open_logit = self.rotation(fused)
-        return {"pos": pos, "quat": quat, "open_logit": open_logit, "heatmap": heat}
+        quat, open_logit, collision_logit = self.rotation(fused)
+        out = {"pos": pos, "quat": quat, "open_logit": open_logit, "heatmap": heat}
+        if collision_logit is not None:
+            out["collision_logit"] = collision_logit                        # (B,) > 0: ignore collisions
+        return out
 
 
 def build_polarnet(width: int = 64, num_layers: int = 2, **kwargs) -> PolarNet:

@@ -67,6 +67,11 @@ PLACEMENT_TRIES = 40        # RLBench retries init_episode up to 40 times on res
 YAW_DRAWS = 100             # RLBench's SpawnBoundary.MAX_SAMPLES: draws for one placement
 
 
+# What fixes the scenes and the expert's targets for a seed, recorded in every dataset's settings: the
+# SpawnBoundary placement (2026-12-16) and waypoints rigid in their objects' frames (2026-12-17).
+# Change it whenever the same seed would give another scene or other expert targets.
+SCENE_RULES = "spawn-boundary/object-frame-waypoints"
+
 MAX_EPISODE_STEPS = 10_000  # control steps; evaluation caps episodes by keysteps, not steps
 
 
@@ -264,6 +269,14 @@ class RLBenchEnv(BaseEnv):
             camera.set_local_pose(sapien.Pose(p=pose.p + shift, q=pose.q) * sapien.Pose(q=wxyz(turn)))
 
     # ----- observations --------------------------------------------------------------------
+    def entity_pose(self, name: str) -> np.ndarray:
+        """(7,) world pose [x, y, z, qx, qy, qz, qw] of the actor or articulation (root) ``name``."""
+        entity = self.scene.actors.get(name) or self.scene.articulations.get(name)
+        if entity is None:
+            raise KeyError(f"{self.task_name}: no actor or articulation named {name!r}")
+        pose = entity.pose.sp
+        return np.array([*pose.p, *xyzw(pose.q)], dtype=np.float64)
+
     def tcp_pose(self) -> np.ndarray:
         """(7,) world TCP pose [x, y, z, qx, qy, qz, qw] (xyzw, the dataset's order)."""
         pose = self.agent.tcp.pose.sp
