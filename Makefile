@@ -24,9 +24,12 @@ bench: setup
 	$(PY) scripts/bench_model.py
 
 # docs/RESULTS.md, open_drawer: 100 demos (+20 held out) -> the cpu2h recipe up to the shipped step (STEP; a
-# partial run resumes) -> success along the run -> the exported checkpoint -> its 25 test episodes.
-# ~40 min on 2 cores. The numbers match the shipped table statistically, not bit for bit (threaded CPU kernels).
+# partial run resumes) -> success along the run -> the exported checkpoint -> its 25 test episodes, then the
+# shipped checkpoint's 25, side by side. Everything it writes goes under runs/ (and the demos under data/):
+# checkpoints/ and docs/results/ are only read. ~40 min on 2 cores, plus the shipped checkpoint's evaluation.
+# The numbers match the shipped table statistically, not bit for bit (threaded CPU kernels).
 OD_RUN ?= runs/od_cpu2h
+OD_EVAL ?= runs/eval/open_drawer
 STEP ?= 300
 reproduce-open-drawer: setup
 	$(PY) -m demo_gen --task open_drawer --episodes 100 --out data/demos --workers 2
@@ -34,6 +37,9 @@ reproduce-open-drawer: setup
 	[ -f $(OD_RUN)/step_$(STEP).pt ] || $(PY) -m polarnet_ms.train --preset cpu2h --datasets data/demos/open_drawer \
 		--val-datasets data/val/open_drawer --out $(OD_RUN) --stop-after $(STEP) $$([ -f $(OD_RUN)/last.pt ] && echo --resume)
 	$(PY) scripts/training_curve.py --run $(OD_RUN) --tasks open_drawer --episodes 25 --every 100 \
-		--png docs/results/open_drawer.png
-	$(PY) -m polarnet_ms.export --ckpt $(OD_RUN)/step_$(STEP).pt --out checkpoints/open_drawer.pt
-	$(PY) -m eval.mtmv --ckpt checkpoints/open_drawer.pt --tasks open_drawer --episodes 25 --out runs/eval/open_drawer-shipped
+		--png $(OD_RUN)/open_drawer.png
+	$(PY) -m polarnet_ms.export --ckpt $(OD_RUN)/step_$(STEP).pt --out $(OD_RUN)/open_drawer.pt
+	$(PY) -m eval.mtmv --ckpt $(OD_RUN)/open_drawer.pt --tasks open_drawer --episodes 25 --out $(OD_EVAL)-reproduced
+	$(PY) -m eval.mtmv --ckpt checkpoints/open_drawer.pt --tasks open_drawer --episodes 25 --out $(OD_EVAL)-shipped
+	$(PY) -m eval.compare $(OD_EVAL)-shipped $(OD_EVAL)-reproduced --labels shipped,reproduced
+	@echo "success along the run: $(OD_RUN)/open_drawer.png (the shipped one: docs/results/open_drawer.png)"

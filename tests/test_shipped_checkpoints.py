@@ -1,12 +1,16 @@
 """The checkpoints shipped in checkpoints/ (docs/RESULTS.md): they load and act in an evaluation episode."""
 
 from pathlib import Path
+import shlex
+import shutil
+import subprocess
 
 import pytest
 import torch
 
 from eval import harness
 from eval.agents import PolarNetAgent
+from polarnet_ms.checkpoint import load_checkpoint
 
 SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints"
 
@@ -19,9 +23,28 @@ MULTITASK3 = ["open_drawer", "push_buttons", "turn_tap"]
 def test_shipped_checkpoint_runs_an_evaluation_episode(name, tasks, task, make_env):
     path = SHIPPED / name
     assert path.stat().st_size < 30 * 2**20
-    ck = torch.load(path, map_location="cpu", weights_only=False)
+    ck = torch.load(path, map_location="cpu", weights_only=True)   # tensors and plain data only
     assert ck["weights_only"] and sorted(set(ck["tasks"])) == tasks and "optimizer" not in ck
+    assert load_checkpoint(path)["step"] == ck["step"]                 # and they pass every check of the loader
     agent = PolarNetAgent(str(path))
     row = harness.run_episode(make_env(task), agent, task, 1_000_000, harness.EpisodeConfig(max_steps=2))
     assert row["keysteps"] >= 1 and not row["reason"].startswith("error")
     assert row["time_s"]["policy"] > 0 and row["time_s"]["rendering"] > 0
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="no make")
+def test_reproducing_the_shipped_result_writes_only_under_runs():
+    """`make reproduce-open-drawer` (dry run): every file it writes is under runs/ (its demos under data/);
+    the shipped checkpoint is only read, evaluated beside the reproduced one and compared with it."""
+    dry = subprocess.run(["make", "-n", "reproduce-open-drawer"], cwd=SHIPPED.parent, capture_output=True, text=True,
+                         check=True).stdout
+    commands = [shlex.split(c) for c in dry.replace("\\\n", " ").splitlines()]
+    written = [c[i + 1] for c in commands for i, tok in enumerate(c[:-1]) if tok in ("--out", "--png")]
+    assert len(written) >= 6 and all(w.startswith(("runs/", "data/")) for w in written), written
+    for c in commands:   # checkpoints/ and docs/ appear only as what a command reads
+        for prev, tok in zip(["", *c], c):
+            assert c[0] == "echo" or not tok.startswith(("checkpoints/", "docs/")) or prev == "--ckpt", c
+    read = [c[i + 1] for c in commands for i, tok in enumerate(c[:-1]) if tok == "--ckpt"]
+    assert "checkpoints/open_drawer.pt" in read
+    compare = next(c for c in commands if c[1:3] == ["-m", "eval.compare"])
+    assert len([a for a in compare if a.startswith("runs/eval/")]) == 2
