@@ -10,7 +10,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from polarnet_ms.model import build_polarnet
-from polarnet_ms.model.fusion import quat_to_euler_xyz
+from polarnet_ms.model.rotation import quat_to_euler_xyz
 from polarnet_ms.model.geometry import (Geometry, _torch_geometry, ball_query, ball_query_numpy, build_geometry,
                                         farthest_point_sample, fps_numpy, pairwise_sq_dist, three_nn_numpy,
                                         three_nn_weights)
@@ -223,3 +223,41 @@ def test_bf16_training_lowers_the_loss_as_float32_does():
     torch.set_num_threads(os.cpu_count() or 1)
     assert fp32[-1] < 0.05 * fp32[0] and bf16[-1] < 0.05 * bf16[0], (fp32[::10], bf16[::10])
     assert bf16[-1] < 2.0 * fp32[-1] + 0.05, (fp32[-1], bf16[-1])
+
+
+def test_euler_round_trip_and_bins():
+    """euler_xyz_to_quat inverts quat_to_euler_xyz (scipy's convention); a quaternion's bins' centres lie
+    within half a bin of it on every axis."""
+    from polarnet_ms.model.rotation import bin_centres_to_quat, euler_bins, euler_xyz_to_quat
+
+    q = torch.tensor(Rotation.random(64, random_state=1).as_quat(), dtype=torch.float64)
+    back = euler_xyz_to_quat(quat_to_euler_xyz(q))
+    assert torch.allclose((back * q).sum(-1).abs(), torch.ones(64, dtype=torch.float64), atol=1e-9)
+    np.testing.assert_allclose(euler_xyz_to_quat(torch.tensor([[0.3, -0.2, 1.1]])).numpy(),
+                               Rotation.from_euler("xyz", [0.3, -0.2, 1.1]).as_quat()[None], atol=1e-6)
+    centres = quat_to_euler_xyz(bin_centres_to_quat(euler_bins(q.float(), 72), 72))
+    diff = torch.remainder(centres - quat_to_euler_xyz(q.float()) + np.pi, 2 * np.pi) - np.pi
+    assert diff.abs().max() <= np.deg2rad(2.5) + 1e-4
+
+
+def test_rotation_bins_head_learns_like_the_quaternion_head():
+    """With Euler bins the head outputs (B, 3, 72) logits and a unit quaternion; a few steps of the
+    loss on a fixed batch lower it."""
+    from polarnet_ms import train
+
+    torch.manual_seed(0)
+    model = build_polarnet(width=8, num_layers=1, rotation_bins=72).train()
+    args = inputs(b=4, n=256)
+    out = model(*args)
+    assert out["rot_logits"].shape == (4, 3, 72) and torch.allclose(out["quat"].norm(dim=-1), torch.ones(4), atol=1e-5)
+    target = torch.cat([torch.rand(4, 3), torch.nn.functional.normalize(torch.randn(4, 4), dim=-1),
+                        torch.ones(4, 2)], 1)
+    opt = torch.optim.Adam(model.parameters(), lr=2e-3)
+    losses = []
+    for _ in range(8):
+        loss, parts = train.polarnet_loss(model(*args), target)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(parts["rot"])
+    assert losses[-1] < 0.8 * losses[0], losses

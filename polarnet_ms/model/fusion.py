@@ -11,20 +11,7 @@ import math
 import torch
 import torch.nn as nn
 
-
-def quat_to_euler_xyz(q: torch.Tensor) -> torch.Tensor:
-    """q (B, 4) xyzw (any norm) -> (B, 3) radians, scipy's ``R.from_quat(q).as_euler('xyz')``
-    (extrinsic x, y, z: R = Rz(c) Ry(b) Rx(a)); away from gimbal lock the two agree exactly."""
-    x, y, z, w = (q / q.norm(dim=-1, keepdim=True)).unbind(-1)
-    r00 = 1 - 2 * (y * y + z * z)
-    r10 = 2 * (x * y + z * w)
-    r20 = 2 * (x * z - y * w)
-    r21 = 2 * (y * z + x * w)
-    r22 = 1 - 2 * (x * x + y * y)
-    a = torch.atan2(r21, r22)
-    b = torch.asin((-r20).clamp(-1.0, 1.0))
-    c = torch.atan2(r10, r00)
-    return torch.stack([a, b, c], dim=-1)
+from .rotation import quat_to_euler_xyz
 
 
 class StepEncoding(nn.Module):

@@ -12,6 +12,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from .rotation import bin_centres_to_quat
+
 
 class PositionHead(nn.Module):
     def __init__(self, width: int, temperature: float = 0.1, dropout: float = 0.0):
@@ -30,15 +32,32 @@ class PositionHead(nn.Module):
 
 
 class RotationOpenHead(nn.Module):
-    """Quaternion, open logit and (with ``collision``) an ignore-collisions logit, from one MLP."""
+    """Rotation, open logit and (with ``collision``) an ignore-collisions logit, from one MLP.
 
-    def __init__(self, c_in: int, dropout: float = 0.0, collision: bool = False):
+    ``rotation_bins`` 0: a quaternion regressed directly (the paper). n > 0: each Euler angle classified
+    into n bins (``polarnet_ms.model.rotation``), trained with cross-entropy; the quaternion returned is
+    that of the most likely bins' centres.
+    """
+
+    def __init__(self, c_in: int, dropout: float = 0.0, collision: bool = False, rotation_bins: int = 0):
         super().__init__()
+        self.bins = rotation_bins
+        self.rot_dim = 3 * rotation_bins if rotation_bins else 4
         self.mlp = nn.Sequential(nn.Linear(c_in, c_in // 2), nn.LeakyReLU(0.02), nn.Dropout(dropout),
-                                 nn.Linear(c_in // 2, 6 if collision else 5))
+                                 nn.Linear(c_in // 2, self.rot_dim + (2 if collision else 1)))
 
-    def forward(self, fused):
-        # fused (B, M, 24w) -> quaternion (B, 4) xyzw unit norm, open logit (B,), collision logit (B,) or None
-        out = self.mlp(fused.amax(dim=1))                                   # (B, 5 or 6)
-        collision = out[:, 5] if out.shape[1] > 5 else None
-        return F.normalize(out[:, :4], dim=-1), out[:, 4], collision
+    def forward(self, fused) -> dict:
+        # fused (B, M, 24w) -> quat (B, 4) xyzw unit norm, open_logit (B,), [collision_logit (B,)],
+        # [rot_logits (B, 3, bins)]
+        out = self.mlp(fused.amax(dim=1))                                   # (B, rot_dim + 1 or 2)
+        r = self.rot_dim
+        heads = {"open_logit": out[:, r]}
+        if out.shape[1] > r + 1:
+            heads["collision_logit"] = out[:, r + 1]
+        if self.bins:
+            logits = out[:, :r].unflatten(1, (3, self.bins))                 # (B, 3, bins)
+            heads["rot_logits"] = logits
+            heads["quat"] = bin_centres_to_quat(logits.argmax(-1), self.bins)
+        else:
+            heads["quat"] = F.normalize(out[:, :4], dim=-1)
+        return heads

@@ -36,6 +36,7 @@ class PolarNetConfig:
     heatmap_temp: float = 0.1
     dropout: float = 0.0       # head dropout (MODEL.dropout)
     collision_head: bool = True  # also predict PerAct's ignore-collisions flag (not in the paper's head)
+    rotation_bins: int = 0     # 0: regress a quaternion (the paper); n: classify Euler angles in n bins
 
     @classmethod
     def from_dict(cls, d: dict) -> "PolarNetConfig":
@@ -52,7 +53,7 @@ class PolarNet(nn.Module):
         self.fusion = Fusion(16 * w, 8 * w, cfg.text_dim, cfg.num_layers, cfg.nhead, cfg.max_steps)
         self.decoder = PointNextDecoder([w, 2 * w, 4 * w, 8 * w, 24 * w])
         self.position = PositionHead(w, cfg.heatmap_temp, cfg.dropout)
-        self.rotation = RotationOpenHead(24 * w, cfg.dropout, cfg.collision_head)
+        self.rotation = RotationOpenHead(24 * w, cfg.dropout, cfg.collision_head, cfg.rotation_bins)
 
     def geometry(self, fts: torch.Tensor) -> Geometry:
         """fts (B, N, C) -> sampling/grouping indices (what the data loader may precompute)."""
@@ -68,11 +69,8 @@ class PolarNet(nn.Module):
         fused = torch.cat([feats[4], ctx], dim=-1)                          # (B, M, 24w)
         f0 = self.decoder(feats[:4] + [fused], geo)                         # (B, N, w)
         pos, heat = self.position(f0, geo.pos[0], center, radius)
-        quat, open_logit, collision_logit = self.rotation(fused)
-        out = {"pos": pos, "quat": quat, "open_logit": open_logit, "heatmap": heat}
-        if collision_logit is not None:
-            out["collision_logit"] = collision_logit                        # (B,) > 0: ignore collisions
-        return out
+        # quat (B, 4), open_logit (B,), collision_logit (B,) > 0: ignore collisions, rot_logits (B, 3, bins)
+        return {"pos": pos, "heatmap": heat, **self.rotation(fused)}
 
 
 def build_polarnet(width: int = 64, num_layers: int = 2, **kwargs) -> PolarNet:
