@@ -2,7 +2,7 @@
 PY := .venv/bin/python
 OUT ?= runs/pipeline
 
-.PHONY: setup demo test test-slow bench reproduce-open-drawer
+.PHONY: setup demo test test-slow bench datasets reproduce-open-drawer
 
 setup:
 	@bash scripts/setup.sh
@@ -22,6 +22,14 @@ bench: setup
 	$(PY) scripts/bench_demo_gen.py --seeds 100 --cli-demos 100
 	$(PY) scripts/bench_eval.py --episodes 25
 	$(PY) scripts/bench_model.py
+
+# The 18 tasks' datasets: 100 training demos each (seeds from 0, each variation drawn from its seed, as
+# PerAct's) and 20 held-out demos each (seeds from 500,000). Resumable: run it again after an interruption.
+DATA ?= data
+WORKERS ?= 2
+datasets: setup
+	$(PY) -m demo_gen --task all --episodes 100 --out $(DATA)/demos --workers $(WORKERS)
+	$(PY) -m demo_gen --task all --episodes 20 --seed-start 500000 --out $(DATA)/val --workers $(WORKERS)
 
 # docs/RESULTS.md, open_drawer: 100 demos (+20 held out) -> the cpu2h recipe up to the shipped step (STEP; a
 # partial run resumes) -> success along the run -> the exported checkpoint -> its 25 test episodes, then the
