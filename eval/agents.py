@@ -1,10 +1,11 @@
 """What chooses the next keystep action in an evaluation episode.
 
-An agent returns an :class:`Action` (a world TCP pose to reach, then a gripper setting) or None to
-stop. ``expert`` hands the harness the task's scripted waypoints as poses and gripper states only,
-exactly what a checkpoint hands it (the ceiling a policy is compared with); ``expert-scripted`` keeps
-the waypoints' straight-line and collision flags (how the demos were made: it measures the data);
-``noop`` keeps the gripper where it is (the floor); a PolarNet checkpoint acts from observations.
+An agent returns an :class:`Action` -- PerAct's 9 numbers: a world TCP pose to reach, a gripper setting
+after it, and whether the move may ignore collisions -- or None to stop. ``expert`` hands the harness
+the task's scripted waypoints as exactly what a policy can say: pose, gripper state and each waypoint's
+ignore-collisions flag, never its straight-line flag (the ceiling a policy is compared with);
+``expert-scripted`` keeps both flags (how the demos were made: it measures the data); ``noop`` keeps the
+gripper where it is (the floor); a PolarNet checkpoint acts from observations.
 """
 
 from __future__ import annotations
@@ -21,9 +22,24 @@ from polarnet_ms.data.episode import Keystep
 class Action:
     pose: sapien.Pose                  # world TCP target (SAPIEN wxyz inside)
     gripper: float | None = None       # open amount to actuate to after arriving; None keeps it
-    scripted: bool = False             # an expert-scripted move: the two flags below apply
-    ignore_collisions: bool = False
-    linear: bool = False
+    ignore_collisions: bool = False    # plan this move without collision checks (any agent; PerAct's 9th number)
+    scripted: bool = False             # an expert-scripted move: its declared planner flags apply
+    linear: bool = False               # (scripted only) a straight line or nothing
+
+
+IGNORE_COLLISIONS_THRESHOLD = 0.5      # a policy's 9th number above this sets the flag
+
+
+def action_from_policy(a) -> Action:
+    """A policy's output -> Action: ``[x, y, z, qx, qy, qz, qw, open]`` (checkpoints without the flag:
+    collisions checked) or ``[..., open, ignore_collisions]`` (a probability or 0/1 flag, > 0.5 = ignore)."""
+    a = np.asarray(a, dtype=np.float64).ravel()
+    if len(a) not in (8, 9):
+        raise ValueError(f"a policy action has 8 or 9 numbers, got {len(a)}")
+    quat = a[3:7]
+    x, y, z, w = quat / np.linalg.norm(quat)
+    ignore = len(a) == 9 and bool(a[8] > IGNORE_COLLISIONS_THRESHOLD)
+    return Action(sapien.Pose(p=a[:3], q=[w, x, y, z]), gripper=1.0 if a[7] > 0.5 else 0.0, ignore_collisions=ignore)
 
 
 class ExpertAgent:
@@ -40,8 +56,8 @@ class ExpertAgent:
         if wp is None:
             return None
         if self.scripted:
-            return Action(wp.pose, wp.gripper, True, wp.ignore_collisions, wp.linear)
-        return Action(wp.pose, wp.gripper)
+            return Action(wp.pose, wp.gripper, wp.ignore_collisions, scripted=True, linear=wp.linear)
+        return Action(wp.pose, wp.gripper, wp.ignore_collisions)
 
 
 class NoopAgent:
@@ -55,7 +71,7 @@ class NoopAgent:
 
 
 class PolarNetAgent:
-    """A checkpoint's policy: keystep observation -> ``[x, y, z, qx, qy, qz, qw, open]``."""
+    """A checkpoint's policy: keystep observation -> ``[x, y, z, qx, qy, qz, qw, open(, ignore_collisions)]``."""
     needs_observation = True
 
     def __init__(self, checkpoint: str, cameras: tuple[str, ...] | None = None):
@@ -72,10 +88,7 @@ class PolarNetAgent:
         self.task, self.instruction = task, instruction
 
     def act(self, env, keystep: Keystep | None, step: int) -> Action | None:
-        a = self.policy.act(keystep, self.instruction, step, task=self.task)
-        quat = np.asarray(a[3:7], dtype=np.float64)
-        x, y, z, w = quat / np.linalg.norm(quat)
-        return Action(sapien.Pose(p=a[:3], q=[w, x, y, z]), gripper=1.0 if a[7] > 0.5 else 0.0)
+        return action_from_policy(self.policy.act(keystep, self.instruction, step, task=self.task))
 
 
 BUILTIN_AGENTS = ("expert", "expert-scripted", "noop")

@@ -3,8 +3,9 @@
     .venv/bin/python -m eval.compare runs/eval/expert-check runs/eval/expert-ignore [--labels check,ignore]
 
 Reads each run directory's ``report.json`` (written by ``eval.mtmv``) and prints a Markdown table: per
-task and run, the success rate over its episodes and the failure reasons; the last row is each run's
-mean. A task a run did not evaluate shows as "–".
+task and run, the success rate over its episodes and the failure reasons (and episodes that raised,
+which no rate counts); then each run's mean and its collision mode. A task a run did not evaluate
+shows as "–".
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ def cell(stats: dict | None) -> str:
     if stats is None:
         return "–"
     failures = ", ".join(f"{reason} {n}" for reason, n in sorted(stats["failures_by_reason"].items()))
+    if stats.get("errors"):
+        failures = ", ".join(filter(None, [failures, f"raised {stats['errors']} (not counted)"]))
     text = f"{100 * stats['success_rate']:.0f} % ({stats['successes']}/{stats['n']})"
     return f"{text}; {failures}" if failures else text
 
@@ -44,6 +47,8 @@ def table(reports: list[dict], labels: list[str]) -> str:
         lines.append(f"| {task} | " + " | ".join(cell(r["per_task"].get(task)) for r in reports) + " |")
     means = [f"**{100 * r['mean_success_rate']:.1f} %** ({r['episodes']} episodes)" for r in reports]
     lines.append("| **mean** | " + " | ".join(means) + " |")
+    modes = [r.get("collisions") or r.get("run", {}).get("config", {}).get("collisions") or "?" for r in reports]
+    lines.append("| collisions | " + " | ".join(modes) + " |")
     return "\n".join(lines)
 
 

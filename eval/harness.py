@@ -1,18 +1,24 @@
 """One evaluation episode, as PolarNet's evaluation runs it on RLBench.
 
 At most ``max_steps`` keysteps. Each step: observe (render) if the agent needs it, ask for an action
-(a TCP pose and a gripper state), check it against the workspace, reach the pose keeping the previous
-gripper state, re-try the move while it ends more than 5 cm away (PolarNet's ``Mover``, at most
-``max_tries``), then actuate the gripper if the requested state differs. Success at any moment ends the
-episode; a target outside the workspace or a planning failure ends it as a failure.
+(PerAct's 9 numbers: a TCP pose, a gripper state and an ignore-collisions flag), check its position
+against the workspace (RLBench's strict inequalities), reach the pose keeping the previous gripper
+state, re-try the move while it ends more than 5 cm away (PolarNet's ``Mover``, at most ``max_tries``),
+then actuate the gripper if the requested state differs (an opening is followed by RLBench's 0.5 s for
+objects to drop). Success at any moment ends the episode. A target outside the workspace or a planning
+failure ends it as a failure at once: no more physics runs, as RLBench's ``InvalidActionError`` ends
+the episode. Only an agent that stops by itself (the expert out of waypoints) gets RLBench's
+demo-time 10 more steps (0.5 s) before the final check.
 
 Every agent's pose is reached by :func:`reach_pose`, RLBench's ``EndEffectorPoseViaPlanning``
 (``rlbench/action_modes/arm_action_modes.py``): ``arm.get_path`` plans a straight Cartesian line first
 and a sampling-based path only when no linear path exists, then the path is timed (toppra) and tracked.
 ``collisions``:
-- ``check`` (default): RLBench's ``ignore_collisions=False`` branch. Objects the arm already touches are
-  left out, the plan is collision-checked (coal), and when none is found it plans once more without
-  checks (counted as a collision retry);
+- ``check`` (default): a move whose action does not set the flag is collision-checked (coal, the task's
+  margin applied in full; bodies the arm or what it holds touches are left out, a body already inside
+  the margin keeps the clearance it has); when no checked plan exists, or toppra cannot time it, it
+  plans once more without checks (counted as a collision retry). A move whose action sets the flag is
+  planned unchecked, as RLBench's per-action ``ignore_collisions``;
 - ``ignore``: nothing is checked, as PolarNet's published evaluation (``collision_checking=False``).
 The scripted expert with its per-waypoint flags (``expert-scripted``: how the demos were made) keeps
 its declared straight-line and collision settings instead.
@@ -28,13 +34,14 @@ import numpy as np
 
 from polarnet_ms.data.episode import TABLE_TOP_Z
 from polarnet_ms.planning.executor import ArmExecutor, PlanningError, planner_rng
+from polarnet_ms.planning.timing import TimingError
 from polarnet_ms.sim.base_env import WORKSPACE_X, WORKSPACE_Y
 
 # RLBench's action check: the workspace extent + 0.2 m in x and y, z from the table up to 1 m above.
 ACTION_X = (WORKSPACE_X[0] - 0.2, WORKSPACE_X[1] + 0.2)
 ACTION_Y = (WORKSPACE_Y[0] - 0.2, WORKSPACE_Y[1] + 0.2)
 ACTION_Z = (TABLE_TOP_Z, TABLE_TOP_Z + 1.0)
-SETTLE_STEPS = 2           # control steps (10 physics steps) before the final success check
+SETTLE_STEPS = 10          # control steps (0.5 s, RLBench's 10 scene steps) after an agent stops, before the last check
 REACHED_TOLERANCE = 0.05   # m: PolarNet re-tries a move that ends farther than this from its target
 
 
@@ -49,6 +56,9 @@ class EpisodeConfig:
 
 
 COLLISION_MODES = ("check", "ignore")
+# Bumped when the execution changes what an episode's outcome can be; a run directory written by another
+# version is not resumed. 2: 9-number actions, RLBench's end at a failure, exact margin, 0.5 s release.
+EXECUTION_VERSION = 2
 
 
 def episode_instruction(instructions: list[str], seed: int, how: str) -> str:
@@ -56,37 +66,68 @@ def episode_instruction(instructions: list[str], seed: int, how: str) -> str:
 
 
 def _inside_workspace(p: np.ndarray) -> bool:
-    return ACTION_X[0] <= p[0] <= ACTION_X[1] and ACTION_Y[0] <= p[1] <= ACTION_Y[1] and ACTION_Z[0] <= p[2] <= ACTION_Z[1]
+    """RLBench's ``check_target_in_workspace``: strictly inside, a target on a bound is outside."""
+    return ACTION_X[0] < p[0] < ACTION_X[1] and ACTION_Y[0] < p[1] < ACTION_Y[1] and ACTION_Z[0] < p[2] < ACTION_Z[1]
 
 
-def reach_pose(executor: ArmExecutor, pose, collisions: str):
-    """Every agent's move: RLBench's linear-first planning in ``collisions`` mode (module docstring).
+def make_executor(env, seed: int) -> ArmExecutor:
+    """The evaluator's executor: the episode's planner generator and the exact-margin collision rule."""
+    return ArmExecutor(env, planner_rng(seed), exact_margin=True)
+
+
+def _timing_fails_planning(move):
+    """Run a last-resort move: toppra failing to time it is then a planning failure of the episode."""
+    try:
+        return move()
+    except TimingError as exc:
+        raise PlanningError("timing", str(exc)) from exc
+
+
+def reach_pose(executor: ArmExecutor, pose, collisions: str, ignore_collisions: bool = False):
+    """Every agent's move: RLBench's linear-first planning in ``collisions`` mode (module docstring);
+    ``ignore_collisions``: the action's flag (unchecked in either mode).
     Returns (MoveReport, collision retries 0/1, linear fallbacks 0)."""
-    if collisions == "ignore":
-        return executor.move_to(pose, True, stop_on_success=True, linear_first=True), 0, 0
+    unchecked = lambda: executor.move_to(pose, True, stop_on_success=True, linear_first=True)  # noqa: E731
+    if collisions == "ignore" or ignore_collisions:
+        return _timing_fails_planning(unchecked), 0, 0
     try:
         return executor.move_to(pose, False, stop_on_success=True, linear_first=True), 0, 0
-    except PlanningError:
-        return executor.move_to(pose, True, stop_on_success=True, linear_first=True), 1, 0
+    except (PlanningError, TimingError):
+        return _timing_fails_planning(unchecked), 1, 0
 
 
 def scripted_move(executor: ArmExecutor, action):
     """The demo-time expert's move with its declared flags: a straight line with no continuous IK is
-    reached in joint space instead, a blocked checked move is retried without checks (each counted)."""
+    reached in joint space instead, a blocked (or untimeable) checked move is retried without checks
+    (each counted)."""
     try:
         return executor.move_to(action.pose, action.ignore_collisions, action.linear, stop_on_success=True), 0, 0
-    except PlanningError as exc:
-        if exc.reason == "linear":
-            return executor.move_to(action.pose, action.ignore_collisions, False, stop_on_success=True), 0, 1
+    except (PlanningError, TimingError) as exc:
+        if getattr(exc, "reason", None) == "linear":
+            return _timing_fails_planning(lambda: executor.move_to(action.pose, action.ignore_collisions, False,
+                                                       stop_on_success=True)), 0, 1
         if action.ignore_collisions:
+            if isinstance(exc, TimingError):
+                raise PlanningError("timing", str(exc)) from exc
             raise
-        return executor.move_to(action.pose, True, action.linear, stop_on_success=True), 1, 0
+        return _timing_fails_planning(lambda: executor.move_to(action.pose, True, action.linear, stop_on_success=True)), 1, 0
+
+
+ROW_COUNTS = ("collision_retries", "move_retries", "linear_fallbacks", "flagged_moves", "start_in_margin",
+              "start_blocked")  # per-row move counters (0 in a row without moves)
 
 
 def run_episode(env, agent, task: str, seed: int, cfg: EpisodeConfig) -> dict:
-    """Returns a result row: success, reason, keysteps used, retries, and time per component (s)."""
+    """Returns a result row: success, reason, keysteps used, move counts, and time per component (s).
+
+    Move counts: ``moves`` by planner (linear, line, rrt), ``collision_retries`` (checked moves planned
+    again unchecked), ``move_retries`` (PolarNet's re-tries while > 5 cm off), ``flagged_moves`` (moves
+    whose action set ignore-collisions), ``start_in_margin`` (checked plans starting inside the margin of
+    a body they do not touch) and ``start_blocked`` (checked plans whose start the checked world still
+    reports in collision, so only the unchecked retry can move)."""
     base = env.unwrapped
     clock = dict(policy=0.0, planning=0.0, simulation=0.0, rendering=0.0)
+    counts = dict.fromkeys(ROW_COUNTS, 0)
     start = time.perf_counter()
     env.reset(seed=seed)
     if cfg.camera_perturb:
@@ -94,12 +135,12 @@ def run_episode(env, agent, task: str, seed: int, cfg: EpisodeConfig) -> dict:
     instruction = episode_instruction(type(base).instructions(base.variation), seed, cfg.instruction)
     if not base.reset_feasible:  # RLBench would have raised at reset: not the policy's failure
         return dict(task=task, seed=seed, variation=base.variation, instruction=instruction, success=False,
-                    reason="reset_infeasible", keysteps=0, collision_retries=0, move_retries=0, linear_fallbacks=0,
-                    moves={}, wall_s=time.perf_counter() - start, time_s={k: round(v, 4) for k, v in clock.items()})
+                    reason="reset_infeasible", keysteps=0, **counts, moves={},
+                    wall_s=time.perf_counter() - start, time_s={k: round(v, 4) for k, v in clock.items()})
     agent.reset(env, task, instruction)
-    executor = ArmExecutor(env, planner_rng(seed))
+    executor = make_executor(env, seed)
     clock["simulation"] += time.perf_counter() - start
-    reason, steps, collision_retries, move_retries, linear_fallbacks = "max_steps", 0, 0, 0, 0
+    reason, steps, failed = "max_steps", 0, False
     moves = Counter()  # planner -> moves it planned: linear (straight line), line (joint line), rrt
     for steps in range(1, cfg.max_steps + 1):
         keystep = None
@@ -114,24 +155,26 @@ def run_episode(env, agent, task: str, seed: int, cfg: EpisodeConfig) -> dict:
             reason = "agent_stopped"
             break
         if not _inside_workspace(np.asarray(action.pose.p)):
-            reason = "invalid_action"
+            reason, failed = "invalid_action", True
             break
         try:
             for attempt in range(cfg.max_tries):
                 if action.scripted:
                     report, retried, fell_back = scripted_move(executor, action)
                 else:
-                    report, retried, fell_back = reach_pose(executor, action.pose, cfg.collisions)
-                collision_retries += retried
+                    report, retried, fell_back = reach_pose(executor, action.pose, cfg.collisions,
+                                                            action.ignore_collisions)
+                counts["collision_retries"] += retried
+                counts["linear_fallbacks"] += fell_back
+                counts["flagged_moves"] += bool(action.ignore_collisions)
                 moves[report.planner] += 1
-                linear_fallbacks += fell_back
                 clock["planning"] += (report.timings_ms["plan"] + report.timings_ms["timing"]) / 1e3
                 clock["simulation"] += report.timings_ms["execute"] / 1e3
                 if executor.success_seen or report.tcp_error <= REACHED_TOLERANCE:
                     break
-                move_retries += 1
+                counts["move_retries"] += 1
         except PlanningError as exc:
-            reason = f"planning_{exc.reason}"
+            reason, failed = f"planning_{exc.reason}", True
             break
         if executor.success_seen:
             break
@@ -141,14 +184,20 @@ def run_episode(env, agent, task: str, seed: int, cfg: EpisodeConfig) -> dict:
             clock["simulation"] += time.perf_counter() - t
         if executor.success_seen:
             break
-    if not executor.success_seen:  # RLBench: a few more physics steps before judging
+    if reason == "agent_stopped" and not executor.success_seen:
+        # RLBench's demo check: 10 more scene steps when the waypoints ran out without success. A failure
+        # (invalid action, no plan) ends the episode where it is, as RLBench's InvalidActionError does;
+        # after the last keystep (max_steps) RLBench's evaluation loop simply ends.
         t = time.perf_counter()
         for _ in range(SETTLE_STEPS):
             executor.step(executor.qpos())
+            if executor.success_seen:
+                break
         clock["simulation"] += time.perf_counter() - t
-    success = executor.success_seen
+    success = executor.success_seen and not failed
+    counts["start_in_margin"] = executor.start_checks["in_margin"]
+    counts["start_blocked"] = executor.start_checks["blocked"]
     return dict(task=task, seed=seed, variation=base.variation, instruction=instruction, success=success,
-                reason="success" if success else reason, keysteps=steps, collision_retries=collision_retries,
-                move_retries=move_retries, linear_fallbacks=linear_fallbacks, moves=dict(moves),
+                reason="success" if success else reason, keysteps=steps, **counts, moves=dict(moves),
                 wall_s=time.perf_counter() - start,
                 time_s={k: round(v, 4) for k, v in clock.items()})

@@ -7,18 +7,24 @@ with its per-waypoint straight-line/collision flags, as demo_gen runs it) or ``n
 branch; ``--collisions ignore`` is PolarNet's published protocol. Each task runs ``--episodes`` episodes with
 seeds ``--seed + i``; each episode's variation is drawn from its seed over all variations. Test seeds
 start at 1,000,000 by default, disjoint from demo_gen's (0 upward, a few hundred per task).
-Results are appended to OUT/results.jsonl as episodes finish (an interrupted run resumes); an episode
-whose worker process dies twice (a simulator crash, an out-of-memory kill) is a failure with reason
-``worker_crashed``. The report is OUT/report.json, report.md and report.png.
+Results are appended to OUT/results.jsonl as episodes finish (an interrupted run resumes; a resumed run
+refuses other settings, another execution version or a checkpoint file whose contents changed); an
+episode whose worker process dies twice (a simulator crash, an out-of-memory kill) is a failure with
+reason ``worker_crashed``. An episode that raises is no outcome: its row has reason ``error``, its
+traceback is kept in OUT/errors/<task>-<seed>.txt, it counts in no success rate, a resumed run runs it
+again, and the run exits with status 2 while any remain (``--allow-errors``: 0). The report is
+OUT/report.json, report.md and report.png; it names the collision mode and counts flagged moves.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import sys
 import time
+import traceback
 from dataclasses import asdict
 from pathlib import Path
 
@@ -64,6 +70,7 @@ def evaluate_one(spec: str, task: str, index: int, seed: int, cfg: dict, cameras
                  video_dir: str | None, threads: int = 1) -> dict:
     """Run one episode in this worker. ``cameras``: the --cameras override, or None (the agent's own)."""
     from eval.harness import EpisodeConfig, run_episode
+    from eval.report import ERROR
 
     try:
         env = _env(task, video_dir is not None)
@@ -72,17 +79,31 @@ def evaluate_one(spec: str, task: str, index: int, seed: int, cfg: dict, cameras
         row = run_episode(env, agent, task, seed, EpisodeConfig(**cfg, cameras=used))
         if video_dir is not None:
             env.write(Path(video_dir) / f"{task}_{index:03d}.mp4")
-    except Exception as exc:  # noqa: BLE001 - one crashing episode is a recorded failure, not a dead run
-        return failed_row(task, index, seed, f"error:{type(exc).__name__}: {exc}")
+    except Exception as exc:  # noqa: BLE001 - one crashing episode is recorded (as no outcome), not a dead run
+        return dict(failed_row(task, index, seed, ERROR), error=f"{type(exc).__name__}: {exc}",
+                    traceback=traceback.format_exc())
     return dict(row, index=index)
 
 
 def failed_row(task: str, index: int, seed: int, reason: str) -> dict:
-    """The result row of an episode that ended without an outcome (an exception, a dead worker): a failure
-    with ``reason``, nothing measured, the keys of every other row."""
+    """The result row of an episode that ended without an outcome (an exception, a dead worker): reason
+    ``reason``, nothing measured, the keys of every other row."""
+    from eval.harness import ROW_COUNTS
+
     return dict(task=task, seed=seed, variation=None, instruction=None, success=False, reason=reason, keysteps=0,
-                collision_retries=0, move_retries=0, linear_fallbacks=0, moves={}, wall_s=0.0,
+                **dict.fromkeys(ROW_COUNTS, 0), moves={}, wall_s=0.0,
                 time_s=dict(policy=0.0, planning=0.0, simulation=0.0, rendering=0.0), index=index)
+
+
+def keep_traceback(out: Path, row: dict) -> dict:
+    """Write an error row's traceback to OUT/errors/<task>-<seed>.txt; return the row without it."""
+    text = row.pop("traceback", None)
+    if text is not None:
+        from polarnet_ms.jsonlog import write_text
+
+        (out / "errors").mkdir(exist_ok=True)
+        write_text(out / "errors" / f"{row['task']}-{row['seed']}.txt", text)
+    return row
 
 
 # ----- orchestration --------------------------------------------------------------------------------
@@ -105,7 +126,37 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--video", action="store_true", help="write an mp4 per episode under OUT/videos")
     p.add_argument("--backend", choices=("process", "ray"), default="process")
     p.add_argument("--ray-address", default=None, help="a running Ray cluster (with --backend ray)")
+    p.add_argument("--allow-errors", action="store_true",
+                   help="exit 0 even when episodes raised (they are left out of the report either way)")
     return p.parse_args(argv)
+
+
+def file_sha256(path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def check_resume(out: Path, settings: dict) -> None:
+    """Refuse (EvalError, one line) to resume ``out`` when its config.json holds other settings; write
+    the settings when it holds none."""
+    from polarnet_ms.jsonlog import write_json
+
+    config_path = out / "config.json"
+    if not config_path.exists():
+        write_json(config_path, settings)
+        return
+    previous = json.loads(config_path.read_text())
+    if previous == settings:
+        return
+    changed = sorted(k for k in set(settings) | set(previous) if previous.get(k) != settings.get(k))
+    if changed == ["checkpoint_sha256"] and previous.get("checkpoint_sha256"):
+        raise EvalError(f"{out} evaluated {settings['agent']} when its contents were different (sha256 "
+                        f"{previous['checkpoint_sha256'][:12]}…, now {settings['checkpoint_sha256'][:12]}…); "
+                        f"use another --out")
+    raise EvalError(f"{out} holds an evaluation with other settings ({', '.join(changed)}); use another --out")
 
 
 def _validate(args) -> tuple[list[str], list[str] | None, Path]:
@@ -149,25 +200,26 @@ def run(args) -> dict:
 
     from eval.harness import EpisodeConfig
     from eval.report import markdown, write_report
-    from polarnet_ms.jsonlog import append_row, read_rows, write_json
+    from polarnet_ms.jsonlog import append_row, read_rows
     from polarnet_ms.parallel import WORKER_CRASHED, WorkerPool
     from polarnet_ms.provenance import provenance
+
+    from eval.agents import BUILTIN_AGENTS
+    from eval.harness import EXECUTION_VERSION
+    from eval.report import ERROR, title
 
     tasks, cameras, out = _validate(args)
     cfg = dict(max_steps=args.max_steps, max_tries=args.max_tries, camera_perturb=args.camera_perturb,
                instruction=args.instruction, collisions=args.collisions)
-    settings = dict(agent=args.ckpt, seed=args.seed, cameras=cameras, **cfg)
-    config_path = out / "config.json"
-    if config_path.exists():
-        previous = json.loads(config_path.read_text())
-        if previous != settings:
-            changed = sorted(k for k in settings if previous.get(k) != settings[k])
-            raise EvalError(f"{out} holds an evaluation with other settings ({', '.join(changed)}); use another --out")
-    else:
-        write_json(config_path, settings)
+    sha = None if args.ckpt in BUILTIN_AGENTS else file_sha256(args.ckpt)
+    settings = dict(agent=args.ckpt, seed=args.seed, cameras=cameras, **cfg, checkpoint_sha256=sha,
+                    execution=EXECUTION_VERSION)
+    check_resume(out, settings)
     results = out / "results.jsonl"
-    rows = read_rows(results)
-    done = {(r["task"], r["index"]) for r in rows}
+    # the last row of an episode counts; one that raised is run again
+    rows = list({(r["task"], r["index"]): r for r in read_rows(results)}.values())
+    done = {(r["task"], r["index"]) for r in rows if r["reason"] != ERROR}
+    rows = [r for r in rows if r["reason"] != ERROR]
     pending = [(t, i) for t in tasks for i in range(args.episodes) if (t, i) not in done]
     threads = max(1, (os.cpu_count() or 1) // args.workers)
     video_dir = None
@@ -182,6 +234,7 @@ def run(args) -> dict:
         for (_, task, index, seed, *_), row in pool.run(evaluate_one, lambda _: next(jobs, None)):
             if row is WORKER_CRASHED:
                 row = failed_row(task, index, seed, WORKER_CRASHED)
+            row = keep_traceback(out, row)
             rows.append(row)
             append_row(log, row)
             bar.update(1)
@@ -195,8 +248,14 @@ def run(args) -> dict:
                             episode=asdict(EpisodeConfig(**cfg))),
                 wall_s_this_run=time.perf_counter() - start, provenance=provenance())
     report = write_report(out, rows, tasks, meta)
-    print(markdown(report, f"{args.ckpt}: {report['episodes']} episodes"))
+    print(markdown(report, title(report, args.ckpt)))
     print(f"report: {out / 'report.json'}, {out / 'report.md'}, {out / 'report.png'}")
+    if report["errors"]:
+        message = (f"{report['errors']} episode(s) raised an error and are not counted (tracebacks in "
+                   f"{out / 'errors'}); rerun the command to run them again")
+        if not args.allow_errors:
+            raise EvalError(message + ", or pass --allow-errors")
+        print(f"warning: {message}", file=sys.stderr)
     return report
 
 

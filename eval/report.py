@@ -1,4 +1,8 @@
-"""Turn per-episode results into the report: JSON, a Markdown table and a bar chart."""
+"""Turn per-episode results into the report: JSON, a Markdown table and a bar chart.
+
+An episode that raised (reason ``error``: a bug, not an outcome) is not counted in any success rate;
+each task says how many it had (``errors``) and the run's total is ``errors``.
+"""
 
 from __future__ import annotations
 
@@ -21,10 +25,15 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     return float(max(0.0, centre - half)), float(min(1.0, centre + half))
 
 
-def summarise(rows: list[dict], tasks: list[str]) -> dict:
+ERROR = "error"  # the reason of a row whose episode raised
+MOVE_COUNTS = ("collision_retries", "flagged_moves", "start_in_margin", "start_blocked")
+
+
+def summarise(rows: list[dict], tasks: list[str], collisions: str | None = None) -> dict:
     per_task = {}
     for task in tasks:
-        mine = [r for r in rows if r["task"] == task]
+        errors = sum(r["task"] == task and r["reason"] == ERROR for r in rows)
+        mine = [r for r in rows if r["task"] == task and r["reason"] != ERROR]
         wins = sum(r["success"] for r in mine)
         feasible = [r for r in mine if r["reason"] != "reset_infeasible"]
         time_s = {k: float(np.mean([r["time_s"][k] for r in mine])) for k in ("policy", "planning", "simulation", "rendering")} if mine else {}
@@ -34,27 +43,44 @@ def summarise(rows: list[dict], tasks: list[str]) -> dict:
             failures_by_reason=dict(Counter(r["reason"] for r in mine if not r["success"])),
             reset_infeasible=len(mine) - len(feasible),
             success_rate_feasible=wins / len(feasible) if feasible else 0.0,  # infeasible resets left out
+            errors=errors,
             mean_keysteps=float(np.mean([r["keysteps"] for r in mine])) if mine else 0.0,
-            collision_retries=sum(r["collision_retries"] for r in mine),
+            # rows written before a counter existed count none
+            **{k: sum(r.get(k, 0) for r in mine) for k in MOVE_COUNTS},
             # moves by planner; rows written before this field count none
             moves_by_planner=dict(sum((Counter(r.get("moves", {})) for r in mine), Counter())),
             mean_episode_s=float(np.mean([r["wall_s"] for r in mine])) if mine else 0.0,
             mean_time_s=time_s)
     rates = [v["success_rate"] for v in per_task.values()]
     return dict(per_task=per_task, mean_success_rate=float(np.mean(rates)) if rates else 0.0,
-                episodes=len(rows))
+                episodes=sum(v["n"] for v in per_task.values()),
+                errors=sum(v["errors"] for v in per_task.values()), collisions=collisions)
+
+
+COLLISION_MODES = {"check": "collision-checked plans; a move whose action sets ignore-collisions is unchecked",
+                   "ignore": "no collision checks (PolarNet's published protocol)"}
 
 
 def markdown(report: dict, title: str) -> str:
-    lines = [f"# {title}", "", "| task | success | 95% CI | n | failures | success, feasible resets only |",
-             "|---|---|---|---|---|---|"]
+    mode = report.get("collisions")
+    lines = [f"# {title}", ""]
+    if mode:
+        lines += [f"Collision mode: **{mode}** ({COLLISION_MODES.get(mode, mode)}).", ""]
+    lines += ["| task | success | 95% CI | n | failures | success, feasible resets only | flagged moves |",
+              "|---|---|---|---|---|---|---|"]
     for task, v in report["per_task"].items():
         lo, hi = v["ci95"]
         fails = ", ".join(f"{k} {n}" for k, n in sorted(v["failures_by_reason"].items())) or "-"
         feasible = f"{100 * v['success_rate_feasible']:.1f}% of {v['n'] - v['reset_infeasible']}"
-        lines.append(f"| {task} | {100 * v['success_rate']:.1f}% | {100 * lo:.0f}–{100 * hi:.0f}% | {v['n']} | {fails} | {feasible} |")
+        lines.append(f"| {task} | {100 * v['success_rate']:.1f}% | {100 * lo:.0f}–{100 * hi:.0f}% | {v['n']} | {fails} | "
+                     f"{feasible} | {v.get('flagged_moves', 0)} |")
     lines.append(f"| **mean** | **{100 * report['mean_success_rate']:.1f}%** | | {report['episodes']} | "
-                 f"reset_infeasible {sum(v['reset_infeasible'] for v in report['per_task'].values())} | |")
+                 f"reset_infeasible {sum(v['reset_infeasible'] for v in report['per_task'].values())} | | "
+                 f"{sum(v.get('flagged_moves', 0) for v in report['per_task'].values())} |")
+    if report.get("errors"):
+        lines += ["", f"**{report['errors']} episode(s) raised an error** and are not counted above "
+                      f"(tracebacks in errors/): " + ", ".join(f"{t} {v['errors']}" for t, v in report["per_task"].items()
+                                                               if v["errors"])]
     return "\n".join(lines) + "\n"
 
 
@@ -82,10 +108,15 @@ def bar_chart(report: dict, path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def title(report: dict, agent: str) -> str:
+    mode = f", --collisions {report['collisions']}" if report.get("collisions") else ""
+    return f"{agent}{mode}: {report['episodes']} episodes"
+
+
 def write_report(out: Path, rows: list[dict], tasks: list[str], meta: dict) -> dict:
-    report = dict(summarise(rows, tasks), run=meta)
-    title = f"{meta['config']['agent']}: {report['episodes']} episodes"
+    report = dict(summarise(rows, tasks, meta["config"].get("collisions")), run=meta)
+    title_ = title(report, meta["config"]["agent"])
     write_json(out / "report.json", report)
-    write_text(out / "report.md", markdown(report, title))
-    bar_chart(report, out / "report.png", title)
+    write_text(out / "report.md", markdown(report, title_))
+    bar_chart(report, out / "report.png", title_)
     return report

@@ -1,4 +1,5 @@
-"""python -m eval.mtmv: scripted expert vs noop, resume, worker-count and backend independence, bad input."""
+"""python -m eval.mtmv: scripted expert vs noop, resume, worker-count and backend independence, bad input,
+episodes that raise, resumed runs of a changed checkpoint."""
 
 import json
 
@@ -7,9 +8,17 @@ import torch
 from conftest import run_module
 
 import task_defs
+from eval import mtmv as mtmv_module
 from polarnet_ms import train
 
-KEYS = ("task", "index", "seed", "variation", "success", "reason", "keysteps", "collision_retries", "moves")
+KEYS = ("task", "index", "seed", "variation", "success", "reason", "keysteps", "collision_retries", "moves",
+        "flagged_moves", "start_in_margin", "start_blocked")
+_evaluate_one = mtmv_module.evaluate_one   # the real one: workers import this module with eval.mtmv unpatched
+
+
+def evaluate_raising(spec, task, index, *rest):
+    """eval.mtmv's episode, except that episode 1's agent cannot be built (it raises in the worker)."""
+    return _evaluate_one("no/such/checkpoint.pt" if index == 1 else spec, task, index, *rest)
 
 
 def mtmv(*args):
@@ -46,7 +55,11 @@ def test_expert_beats_noop_on_every_task(expert_run, tmp_path, capsys):
     for name in ("report.json", "report.md", "report.png"):
         assert (expert_run / name).stat().st_size > 0
     assert "| open_drawer |" in (expert_run / "report.md").read_text()
+    assert "Collision mode: **check**" in (expert_run / "report.md").read_text()
     report = json.loads((expert_run / "report.json").read_text())
+    assert report["collisions"] == "check" and report["errors"] == 0
+    assert report["per_task"]["reach_and_drag"]["flagged_moves"] >= 4   # its drag, flagged, in every episode
+    assert report["per_task"]["open_drawer"]["flagged_moves"] == 0
     assert report["run"]["provenance"]["versions"]["sapien"] == "3.0.3"
     assert all(sum(v["moves_by_planner"].values()) >= v["mean_keysteps"] * v["n"] - v["n"]
                for v in report["per_task"].values())    # every step's move is counted by its planner
@@ -57,7 +70,8 @@ def test_expert_beats_noop_on_every_task(expert_run, tmp_path, capsys):
 
     assert compare.main([str(expert_run), str(tmp_path / "noop"), "--labels", "expert,noop"]) == 0
     table = capsys.readouterr().out.splitlines()
-    assert table[0] == "| task | expert | noop |" and len(table) == 2 + len(task_defs.TASKS) + 1
+    assert table[0] == "| task | expert | noop |" and len(table) == 2 + len(task_defs.TASKS) + 2
+    assert table[-1] == "| collisions | check | check |"
     drawer = next(line for line in table if line.startswith("| open_drawer |"))
     assert drawer.endswith(f"| 0 % (0/4); max_steps 4 |") and drawer.count("/4)") == 2
     assert compare.main([str(tmp_path / "missing")]) == 2
@@ -102,6 +116,16 @@ def test_polarnet_checkpoint_runs_through_the_harness(small_dataset, tmp_path):
     assert len(results) == 2 and all(not r["reason"].startswith("error") for r in results), results
     assert all(r["time_s"]["policy"] > 0 and r["time_s"]["rendering"] > 0 for r in results)
     assert len(list((out / "videos").glob("*.mp4"))) == 2
+    # the checkpoint file changes (same path, other contents): its evaluation is not resumed
+    ckpt = torch.load(ckpt_dir / "last.pt", map_location="cpu", weights_only=False)
+    ckpt["step"] = ckpt.get("step", 0) + 1
+    torch.save(ckpt, ckpt_dir / "last.pt")
+    before = (out / "results.jsonl").read_text()
+    run = mtmv("--ckpt", ckpt_dir / "last.pt", "--tasks", "push_buttons", "--episodes", 3, "--workers", 1,
+               "--max-steps", 3, "--cameras", "front,wrist", "--camera-perturb", 1, "--out", out, "--video")
+    assert run.returncode == 2 and run.stderr.strip().count("\n") == 0, run.stderr
+    assert "when its contents were different" in run.stderr
+    assert (out / "results.jsonl").read_text() == before
 
 
 @pytest.mark.parametrize("args, message", [
@@ -124,3 +148,54 @@ def test_incompatible_checkpoint_and_changed_settings_are_refused(expert_run, tm
     run = mtmv("--ckpt", "expert-scripted", "--episodes", 4, "--max-steps", 5, "--out", expert_run)
     assert run.returncode == 2 and "other settings (max_steps)" in run.stderr
     assert (expert_run / "results.jsonl").read_text() == before
+
+
+def test_an_episode_that_raises_is_no_outcome(tmp_path, monkeypatch, capsys):
+    """Episode 1 raises: reason ``error``, its traceback beside the report, no success rate counts it, the
+    run exits 2 (0 with --allow-errors), and a resumed run runs it again."""
+    monkeypatch.setattr(mtmv_module, "evaluate_one", evaluate_raising)
+    out = tmp_path / "noop"
+    args = ["--ckpt", "noop", "--tasks", "open_drawer", "--episodes", "3", "--workers", "1", "--max-steps", "2",
+            "--out", str(out)]
+    assert mtmv_module.main(args) == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]                # after tqdm's bar
+    assert last.startswith("error: 1 episode(s) raised an error") and last.endswith("or pass --allow-errors")
+    results = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert [r["reason"] for r in sorted(results, key=lambda r: r["index"])] == ["max_steps", "error", "max_steps"]
+    raised = next(r for r in results if r["reason"] == "error")
+    assert "traceback" not in raised and "no/such/checkpoint.pt" in raised["error"]
+    text = (out / "errors" / "open_drawer-1000001.txt").read_text()
+    assert text.startswith("Traceback") and "no/such/checkpoint.pt" in text
+    report = json.loads((out / "report.json").read_text())
+    drawer = report["per_task"]["open_drawer"]
+    assert (drawer["n"], drawer["errors"], drawer["failures_by_reason"], report["errors"]) == (2, 1, {"max_steps": 2}, 1)
+    assert "raised an error" in (out / "report.md").read_text()
+    # resumed: only the episode that raised runs again (and raises again)
+    assert mtmv_module.main(args + ["--allow-errors"]) == 0
+    results = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert [r["index"] for r in results].count(1) == 2 and len(results) == 4
+    assert json.loads((out / "report.json").read_text())["per_task"]["open_drawer"]["n"] == 2
+
+
+def test_a_resumed_run_checks_the_checkpoint_file_and_the_execution(tmp_path):
+    from eval.harness import EXECUTION_VERSION
+
+    out = tmp_path / "run"
+    out.mkdir()
+    ckpt = tmp_path / "a.pt"
+    ckpt.write_bytes(b"weights, first version")
+    settings = dict(agent=str(ckpt), seed=1, checkpoint_sha256=mtmv_module.file_sha256(ckpt),
+                    execution=EXECUTION_VERSION)
+    mtmv_module.check_resume(out, settings)                   # a new run: settings written
+    mtmv_module.check_resume(out, dict(settings))             # the same: resumed
+    ckpt.write_bytes(b"weights, second version")
+    changed = dict(settings, checkpoint_sha256=mtmv_module.file_sha256(ckpt))
+    with pytest.raises(mtmv_module.EvalError, match="when its contents were different"):
+        mtmv_module.check_resume(out, changed)
+    with pytest.raises(mtmv_module.EvalError, match=r"other settings \(execution\)"):
+        mtmv_module.check_resume(out, dict(settings, execution=EXECUTION_VERSION + 1))
+    old = tmp_path / "old"                                    # written before the execution was recorded
+    old.mkdir()
+    (old / "config.json").write_text(json.dumps(dict(agent="expert", seed=1)))
+    with pytest.raises(mtmv_module.EvalError, match=r"other settings \(execution\)"):
+        mtmv_module.check_resume(old, dict(agent="expert", seed=1, checkpoint_sha256=None, execution=EXECUTION_VERSION))

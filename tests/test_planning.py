@@ -171,3 +171,110 @@ def test_feasibility_margins_reject_poses_at_the_edge_of_reach_and_limits(robot_
     twisted = yaw_pose([0, 0, 0], -0.2) * sapien.Pose(q=here.q)   # about world z: joint 7 turns +0.2 rad
     path = [Waypoint(here), Waypoint(sapien.Pose(here.p, twisted.q), linear=True)]
     assert reachable(path) and not reachable(path, joint_margin=0.15)
+
+
+@pytest.fixture()
+def box_below_the_hand():
+    """An own push_buttons env with a wide static box 1.5 cm below the fingertips of a top-down hand
+    (configuration ``near``); the robot is at ``far``, 15 cm higher. Returns (base, kin, near, far)."""
+    import task_defs
+
+    base = task_defs.task_class("push_buttons")(obs_mode="state", sim_backend="physx_cpu")
+    base.reset(seed=0)
+    kin = PandaKinematics(base.agent.robot)
+    rng = np.random.default_rng(3)
+    near = kin.solve(sapien.Pose(p=[0.3, -0.3, 0.95], q=TOP_DOWN.q), REST_QPOS, rng)
+    far = kin.solve(sapien.Pose(p=[0.3, -0.3, 1.10], q=TOP_DOWN.q), near, rng)
+    probe = CollisionWorld(base.agent.robot, kin, _srdf(base), margin=0.0)
+    probe._place_robot(near)
+    lowest = min(obj.getAABB().min_[2] for name, obj, _ in probe._moving if "finger" in name)  # the fingertips
+    builder = base.scene.create_actor_builder()
+    builder.add_box_collision(half_size=[0.15, 0.15, 0.02])
+    builder.initial_pose = sapien.Pose(p=[0.3, -0.3, lowest - 0.015 - 0.02])
+    builder.build_static(name="test_slab")
+    base.agent.robot.set_qpos(far)
+    try:
+        yield base, kin, near, far
+    finally:
+        base.close()
+
+
+def test_the_broad_phase_applies_the_margin(box_below_the_hand):
+    """Fingertips 1.5 cm above a box, margin 2.5 cm (place_cups'): their bounding boxes do not overlap, so
+    coal's manager alone never hands the pair to the narrow phase; the evaluator's world reports it."""
+    from polarnet_ms.planning.executor import ArmExecutor
+
+    base, kin, near, _ = box_below_the_hand
+    plain = CollisionWorld(base.agent.robot, kin, _srdf(base), margin=0.025)
+    assert not plain.in_collision(near)                  # what the manager alone misses: the 1.5 cm gap
+    assert CollisionWorld(base.agent.robot, kin, _srdf(base), margin=0.025, inflate=True).in_collision(near)
+    assert not CollisionWorld(base.agent.robot, kin, _srdf(base), margin=0.01, inflate=True).in_collision(near)
+    executor = ArmExecutor(base, np.random.default_rng(0), margin=0.025, exact_margin=True)
+    assert executor.world().in_collision(near) and not executor.world().in_collision(executor.qpos())
+
+
+def test_a_start_inside_the_margin_keeps_its_clearance(box_below_the_hand):
+    """The move starts 1.5 cm above the box, inside the 2.5 cm margin, not touching. Counted as in
+    collision (the old rule), no checked plan could leave the start; the box keeps its 1.5 cm instead:
+    the hand can rise along the straight line, but not go down 1 cm."""
+    from polarnet_ms.planning.executor import CLEARANCE_SLACK, ArmExecutor, PlanningError
+
+    base, kin, near, _ = box_below_the_hand
+    base.agent.robot.set_qpos(near)
+    executor = ArmExecutor(base, np.random.default_rng(0), margin=0.025, exact_margin=True)
+    start = executor.qpos()
+    world = CollisionWorld(base.agent.robot, kin, _srdf(base), margin=0.025, inflate=True)
+    touched, clearance = world.start_contacts(start)
+    assert not touched and [c.entity.name for c in clearance] == ["scene-0_test_slab"]
+    assert 0.013 < next(iter(clearance.values())) < 0.017
+    old_rule = CollisionWorld(base.agent.robot, kin, _srdf(base), margin=0.025, inflate=True, ignored=touched)
+    assert old_rule.in_collision(start)                                  # the case: the start is "blocked"
+    assert not executor.world().in_collision(start)
+    assert executor.start_checks == {"in_margin": 1, "blocked": 0}
+    here = kin.tcp_pose(start)
+    path, planner = executor.plan(sapien.Pose(here.p + [0, 0, 0.1], here.q), linear_first=True)
+    assert planner == "linear" and len(path) > 5
+    with pytest.raises(PlanningError):                                   # 0.5 cm left < 1.5 cm - slack
+        executor.plan(sapien.Pose(here.p - [0, 0, 0.01], here.q), linear_first=True)
+    assert CLEARANCE_SLACK < 0.01
+    assert executor.start_checks == {"in_margin": 3, "blocked": 0}
+
+
+def test_a_toppra_failure_is_a_timing_error(monkeypatch):
+    import toppra.algorithm
+
+    from polarnet_ms.planning.timing import TimingError
+
+    path = np.array([REST_QPOS[:7], REST_QPOS[:7] + 0.3])
+    monkeypatch.setattr(toppra.algorithm.TOPPRA, "compute_trajectory", lambda self, *a, **k: None)
+    with pytest.raises(TimingError, match="no feasible"):
+        time_parameterize(path, 0.05)
+
+    def broken(self, *a, **k):
+        raise ValueError("bad path")
+
+    monkeypatch.setattr(toppra.algorithm.TOPPRA, "compute_trajectory", broken)
+    with pytest.raises(TimingError, match="ValueError: bad path"):
+        time_parameterize(path, 0.05)
+    assert issubclass(TimingError, RuntimeError)       # demo_gen sees what it saw before
+
+
+def test_an_opening_is_followed_by_half_a_second_for_objects_to_drop(robot_env):
+    """RLBench's Discrete gripper steps the scene 10 more times (50 ms each) after opening."""
+    from polarnet_ms.planning.executor import ArmExecutor
+
+    executor = ArmExecutor(robot_env, np.random.default_rng(0))
+    executor.actuate_gripper(0.0)
+    fingers = []
+    real_step = executor.step
+
+    def recording(arm_q):
+        real_step(arm_q)
+        fingers.append(executor.qpos()[ARM_DOF:].copy())
+
+    executor.step = recording
+    steps = executor.actuate_gripper(1.0)
+    assert steps == len(fingers) and executor.release_steps * executor.dt == pytest.approx(0.5)
+    moving = [i for i in range(1, len(fingers)) if np.max(np.abs(fingers[i] - fingers[i - 1])) >= 2e-4]
+    assert moving and steps - (moving[-1] + 1) >= executor.release_steps   # >= 0.5 s after the fingers stopped
+    np.testing.assert_allclose(fingers[-1], 0.04, atol=2e-3)

@@ -30,10 +30,17 @@ class CollisionWorld:
     """Robot-vs-scene and robot self-collision checks for candidate joint configurations."""
 
     def __init__(self, robot, kin: PandaKinematics, srdf: Path, margin: float = 0.01,
-                 held: list = (), ignored: set | None = None, base_link: str = "panda_link0"):
+                 held: list = (), ignored: set | None = None, base_link: str = "panda_link0",
+                 inflate: bool = False, relaxed: dict | None = None):
         """``held``: components (actors) gripped by the hand, moved with it and not checked against it.
-        ``ignored``: rigid components excluded from the obstacles (e.g. touched at the start)."""
-        self.kin, self.margin = kin, margin
+        ``ignored``: rigid components excluded from the obstacles (e.g. touched at the start).
+        ``inflate``: the broad phase applies the margin too. coal's manager only hands the narrow phase
+        pairs whose bounding boxes overlap, so without it two bodies closer than the margin whose boxes
+        do not overlap pass as free; with it the robot's (and held objects') boxes grow by the margin.
+        ``relaxed``: component -> the clearance (m) to keep from it instead of ``margin`` (a body already
+        closer than the margin where a move starts); these are checked pair by pair."""
+        self.kin, self.margin, self.inflate = kin, margin, inflate
+        relaxed = relaxed or {}
         links = {link.name: link._objs[0] for link in robot.get_links()}  # name -> PhysX link component
         robot_components = set(links.values())
         self._link_index = {name: kin.link_names.index(name) for name in links}
@@ -58,8 +65,14 @@ class CollisionWorld:
             for geom, local in body_shapes(comp):
                 self.obstacles.append((coal.CollisionObject(geom, coal_transform(entity.pose * local)), comp))
         self._scene_manager = coal.DynamicAABBTreeCollisionManager()
-        for obj, _ in self.obstacles:
-            self._scene_manager.registerObject(obj)
+        self._relaxed = []  # (coal object, request with that body's own clearance)
+        for obj, comp in self.obstacles:
+            if comp in relaxed:
+                request = coal.CollisionRequest()
+                request.security_margin = float(relaxed[comp])
+                self._relaxed.append((obj, request))
+            else:
+                self._scene_manager.registerObject(obj)
         self._scene_manager.setup()
         self._moving = [p for p in self._robot_parts if p[0] != base_link]  # the base rests on the table
         disabled = _disabled_pairs(srdf)
@@ -73,13 +86,18 @@ class CollisionWorld:
 
     def _place_robot(self, q: np.ndarray) -> None:
         poses = self.kin.link_poses(q)
+        grow = np.full(3, self.margin) if self.inflate and self.margin > 0 else None
         for name, obj, local in self._robot_parts:
             obj.setTransform(coal_transform(poses[self._link_index[name]] * local))
             obj.computeAABB()  # the broadphase reads AABBs, which setTransform leaves stale
+            if grow is not None:
+                obj.getAABB().expand(grow)  # in place: every side moves out by the margin
         hand = poses[self._link_index["panda_hand"]]
         for obj, rel in self._held_parts:
             obj.setTransform(coal_transform(hand * rel))
             obj.computeAABB()
+            if grow is not None:
+                obj.getAABB().expand(grow)
 
     def _hits_scene(self, obj) -> bool:
         callback = coal.CollisionCallBackDefault()
@@ -96,6 +114,10 @@ class CollisionWorld:
         for obj, _ in self._held_parts:
             if self._hits_scene(obj):
                 return True
+        for obstacle, request in self._relaxed:
+            for obj in self._scene_parts():
+                if coal.collide(obj, obstacle, request, coal.CollisionResult()):
+                    return True
         by_link: dict[str, list] = {}
         for name, obj, _ in self._robot_parts:
             by_link.setdefault(name, []).append(obj)
@@ -106,6 +128,30 @@ class CollisionWorld:
                     if coal.collide(oa, ob, request, coal.CollisionResult()):
                         return True
         return False
+
+    def _scene_parts(self) -> list:
+        """The coal objects checked against the scene: the moving robot parts, then held objects."""
+        return [obj for _, obj, _ in self._moving] + [obj for obj, _ in self._held_parts]
+
+    def start_contacts(self, q: np.ndarray) -> tuple[set, dict]:
+        """Where a move starts: the scene components the robot or what it holds touches (no margin), and
+        {component: clearance (m)} for those it does not touch but is closer to than the margin."""
+        self._place_robot(q)
+        touch, near = coal.CollisionRequest(), coal.CollisionRequest()
+        near.security_margin = self.margin
+        touched, clearance = set(), {}
+        parts = self._scene_parts()
+        for obstacle, comp in self.obstacles:
+            if comp in touched:
+                continue
+            for obj in parts:
+                if coal.collide(obj, obstacle, touch, coal.CollisionResult()):
+                    touched.add(comp)
+                    break
+                if coal.collide(obj, obstacle, near, coal.CollisionResult()):
+                    d = max(0.0, float(coal.distance(obj, obstacle, coal.DistanceRequest(), coal.DistanceResult())))
+                    clearance[comp] = min(d, clearance.get(comp, np.inf))
+        return touched, {comp: d for comp, d in clearance.items() if comp not in touched}
 
     def touching(self, q: np.ndarray) -> set:
         """Scene components the robot at ``q`` touches (no margin): RLBench ignores these when planning."""

@@ -9,6 +9,7 @@ trajectory wrap the env.
 from __future__ import annotations
 
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,7 +25,8 @@ FINGER_RANGE = (-0.01, 0.04)   # pd_joint_pos maps the gripper action [-1, 1] on
 HOLD_STEPS = 10                # control steps allowed to settle at the end of a trajectory
 SETTLED_RAD = 0.01
 GRIPPER_STEPS = 12             # control steps for a gripper actuation (fingers move ~0.1 m/s)
-RELEASE_STEPS = 10             # RLBench: 10 extra physics steps after opening so objects drop
+RELEASE_S = 0.5                # RLBench's Discrete gripper: 10 more scene steps of 50 ms after opening, objects drop
+CLEARANCE_SLACK = 1e-3         # m: a body already inside the margin at a move's start keeps its clearance less this
 
 
 def planner_rng(seed: int) -> np.random.Generator:
@@ -62,8 +64,16 @@ def gripper_action(open_amount: float) -> float:
 
 class ArmExecutor:
     def __init__(self, env, rng: np.random.Generator, margin: float | None = None, velocity_scale: float = 0.5,
-                 lookahead_steps: int = 1):
-        """``margin``: clearance (m) collision checks keep; by default the task's ``planning_margin``."""
+                 lookahead_steps: int = 1, exact_margin: bool = False):
+        """``margin``: clearance (m) collision checks keep; by default the task's ``planning_margin``.
+
+        ``exact_margin`` (the evaluator's rule; demo_gen keeps the old one, so its demos stay as they were):
+        the broad phase applies the margin too (see :class:`CollisionWorld`'s ``inflate``), bodies that the
+        arm *or what it holds* touches where a checked move starts are left out (RLBench), and a body
+        already closer than the margin there, untouched, keeps the clearance it has (less 1 mm) for that
+        move. Without it such a start counts as in collision, so no checked plan can leave it.
+        ``start_checks`` counts, over checked plans: ``in_margin`` (starts inside the margin of a body not
+        touched) and ``blocked`` (starts the checked world still reports in collision: no checked plan)."""
         self.env = env
         self.base = env.unwrapped
         margin = getattr(self.base, "planning_margin", 0.01) if margin is None else margin
@@ -74,7 +84,10 @@ class ArmExecutor:
         self.velocity_scale, self.lookahead = velocity_scale, lookahead_steps
         self.gripper_target = 1.0  # open amount last commanded
         self.dt = 1.0 / self.base.control_freq
+        self.release_steps = int(round(RELEASE_S / self.dt))  # control steps held after an opening
         self.success_seen = False
+        self.exact_margin = exact_margin
+        self.start_checks = Counter()
 
     # ----- state -----------------------------------------------------------------------------
     def qpos(self) -> np.ndarray:
@@ -86,13 +99,23 @@ class ArmExecutor:
         return [obj._bodies[0] for obj in self.base.graspable() if bool(agent.is_grasping(obj)[0])]
 
     def world(self, ignore_touching: bool = True) -> CollisionWorld:
-        held = self.held_objects()
-        world = CollisionWorld(self.robot, self.kin, self.srdf, self.margin, held=held)
-        if ignore_touching:
+        """The collision world for a checked plan from the current configuration (``exact_margin``: see
+        ``__init__``); counts the start in ``start_checks``."""
+        held, q = self.held_objects(), self.qpos()
+        make = lambda **kw: CollisionWorld(self.robot, self.kin, self.srdf, self.margin, held=held,  # noqa: E731
+                                           inflate=self.exact_margin, **kw)
+        world = make()
+        if self.exact_margin:
+            touched, near = world.start_contacts(q)
+            self.start_checks["in_margin"] += bool(near)
+            if ignore_touching and (touched or near):
+                world = make(ignored=touched, relaxed={c: max(0.0, d - CLEARANCE_SLACK) for c, d in near.items()})
+        elif ignore_touching:
             # RLBench: shapes already in contact with the arm are ignored while planning.
-            touching = world.touching(self.qpos())
+            touching = world.touching(q)
             if touching:
-                world = CollisionWorld(self.robot, self.kin, self.srdf, self.margin, held=held, ignored=touching)
+                world = make(ignored=touching)
+        self.start_checks["blocked"] += world.in_collision(q)
         return world
 
     # ----- motion ------------------------------------------------------------------------------
@@ -183,7 +206,7 @@ class ArmExecutor:
                 break
             previous = fingers
         if opening:
-            for _ in range(RELEASE_STEPS // self.base._sim_steps_per_control + 1):
+            for _ in range(self.release_steps):
                 self.step(hold)
                 steps += 1
         return steps
