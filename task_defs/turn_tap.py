@@ -8,26 +8,36 @@ revolute joints about z, on posts at y = +0.11 m (left) and -0.11 m (right). Eac
 10 cm bar, 1.8 cm wide, centred 13.7 cm above the table on its joint axis; the left handle turns
 0 -> 2.1 rad anticlockwise seen from above, the right one 0 -> -2.1 rad.
 Success: the chosen handle's joint moved more than 1.57 rad (RLBench ``JointCondition``).
-Expert (2 waypoints, RLBench's waypoint0/1): top-down at the lever's axis with the fingers across
-the bar (TCP 14.2 cm above the table, inside RLBench's keyframe band of 13-15 cm), close; the same
-position turned 105 deg about the vertical (anticlockwise for left, clockwise for right;
+Expert (2 waypoints, RLBench's waypoint0/1), both rigid in the tap's frame (anchor ``tap``), as
+RLBench's waypoint dummies are children of the tap: top-down at the lever's axis with the fingers
+across the bar (TCP 14.2 cm above the table, inside RLBench's keyframe band of 13-15 cm), close; the
+same position turned 105 deg about the lever's axis (anticlockwise for left, clockwise for right;
 ignore_collisions, as the planner would otherwise see the fingers cut through the lever at its
-unturned pose). Of the two equivalent grasps (the hand flipped by pi about its approach axis)
-the expert takes the one that centres the wrist joint over the turn. RLBench's extension strings
-for this task are unknown.
+unturned pose). The lever looks the same turned by pi about its axis, so of the two grasps (the hand
+flipped by pi about its approach axis) the expert always takes the one with the hand's +x (the
+wrist camera's side) toward the spout, whatever the tap's yaw. Both moves are straight Cartesian
+lines (``linear``): the grasp from the start pose, so the scripted expert and an evaluator that
+tries straight lines first reach it in the same arm configuration, the one the reset checked (a
+joint-space move may end in the other wrist branch, with joint 7 at its other limit, from which the
+turn is out of reach); the turn, so the hand sweeps the 105 deg the short way. A placement whose
+grasp line or turn line has no continuous IK is re-drawn (about 4 in 10 of the yaws: the wrist's
+last joint has 332 deg of travel and the turn uses 105 of them). RLBench's extension strings for
+this task are unknown.
 """
 
 import numpy as np
-import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import JointMoved
 from polarnet_ms.sim.kitchen import Tap, build_tap
-from polarnet_ms.sim.poses import wrist_centred_yaw, yaw_pose
+from polarnet_ms.sim.poses import about_z
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 OPTIONS = ("left", "right")
-TURN = (np.deg2rad(105), -np.deg2rad(105))   # hand rotation about world z per side (rad)
+TURN = (np.deg2rad(105), -np.deg2rad(105))   # hand rotation about the tap's z per side (rad)
+# The hand's yaw in the tap frame at the grasp: TOP_DOWN's tool x is the frame's -x, i.e. the hand's
+# x axis points toward the spout and the fingers close along the tap's y, across the lever's bar.
+GRASP_YAW = 0.0
 
 
 @register_task("TurnTap-v1")
@@ -51,9 +61,9 @@ class TurnTap(RLBenchEnv):
 
     def expert(self):
         side, turn = self.variation, TURN[self.variation]
-        grasp = self.tap.axis(side) + [0.0, 0.0, Tap.grasp_height - Tap.AXIS_TOP]
-        # TOP_DOWN's tool x is world -x: at yaw psi the fingers close across a bar of yaw psi (mod pi).
-        yaw = wrist_centred_yaw(self.tap.bar_yaw(side), grasp, turn)
-        yield Waypoint(sapien.Pose(grasp, (yaw_pose([0, 0, 0], yaw) * TOP_DOWN).q), gripper=0.0, name="grasp")
-        yield Waypoint(sapien.Pose(grasp, (yaw_pose([0, 0, 0], yaw + turn) * TOP_DOWN).q), ignore_collisions=True,
-                       name="turn")
+        tap = self.tap.articulation.pose.sp
+        axis = [0.0, Tap.SIDE_Y[side], Tap.grasp_height]             # on the lever's joint axis, tap frame
+        grasp = about_z(GRASP_YAW, axis) * TOP_DOWN
+        turned = about_z(turn, axis) * about_z(GRASP_YAW) * TOP_DOWN
+        yield Waypoint(tap * grasp, gripper=0.0, linear=True, name="grasp", anchor="tap")
+        yield Waypoint(tap * turned, ignore_collisions=True, linear=True, name="turn", anchor="tap")
