@@ -58,3 +58,33 @@ def flat_state(env) -> np.ndarray:
         return [np.asarray(tree).ravel()]
 
     return np.concatenate(leaves(env.unwrapped.get_state_dict()))
+
+
+def waypoints_in_anchor_frames(env, seed: int, variation: int) -> list:
+    """[(name, pose in its anchor's frame)] of the expert's waypoints for the scene at reset, in order."""
+    env.reset(seed=seed, options={"variation": variation})
+    base = env.unwrapped
+    out = []
+    for wp in base.expert():
+        anchor = base.scene.actors.get(wp.anchor) or base.scene.articulations.get(wp.anchor)
+        assert anchor is not None, f"{wp.name}: anchor {wp.anchor!r} is not a scene entity"
+        out.append((wp.name, anchor.pose.sp.inv() * wp.pose))
+    return out
+
+
+def assert_one_mode(poses, degrees: float = 3.0, metres: float = 0.003) -> None:
+    """All ``poses`` (one waypoint over many scenes, each in its anchor's frame) within ``degrees`` and
+    ``metres`` of the first: the target is rigid in the object's frame, it never flips to another grasp."""
+    first = poses[0]
+    for pose in poses[1:]:
+        turn = 2 * np.degrees(np.arccos(min(1.0, abs(float(np.dot(first.q, pose.q))))))
+        assert turn < degrees and np.linalg.norm(pose.p - first.p) < metres, (first, pose)
+
+
+def assert_rigid_in_anchor_frames(env, variation: int, seeds=range(10), names=None) -> None:
+    """Every waypoint (or those ``names``) of the expert is rigid in its anchor's frame over ``seeds``."""
+    scenes = [waypoints_in_anchor_frames(env, seed, variation) for seed in seeds]
+    assert len({len(scene) for scene in scenes}) == 1, [len(scene) for scene in scenes]
+    for i, (name, _) in enumerate(scenes[0]):
+        if names is None or name in names:
+            assert_one_mode([scene[i][1] for scene in scenes])

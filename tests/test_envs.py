@@ -4,7 +4,7 @@ import warnings
 
 import numpy as np
 import pytest
-from conftest import SIM_TASKS, flat_state
+from conftest import SIM_TASKS, assert_rigid_in_anchor_frames, flat_state
 
 import task_defs
 
@@ -165,6 +165,17 @@ def test_push_buttons_press_thresholds(make_env):
             assert bool(task.evaluate()["success"][0]) is pressed, depth
     finally:
         joint.set_drive_target(Button.REST)         # the env is shared by the session's other tests
+
+
+@pytest.mark.parametrize("variation", [0, 2])   # one and three target buttons
+def test_push_buttons_waypoints_are_rigid_in_the_buttons_frames(make_env, variation):
+    """The hand's yaw is fixed in each button's frame, the frame its visible layout fixes (the square
+    base looks the same turned by 90 deg): it no longer follows the robot's wrist."""
+    from task_defs.push_buttons import layout_yaw
+
+    assert_rigid_in_anchor_frames(make_env("push_buttons"), variation)
+    assert layout_yaw(0.1, (0.0, 0.0), (0.0, 0.0), (0.0, 1.0)) == pytest.approx(0.1 + np.pi / 2)
+    assert layout_yaw(3.0, (0.0, 0.0), (0.0, 0.0), (1.0, 0.0)) == pytest.approx(3.0 - np.pi)
 
 
 @pytest.mark.parametrize("task", ["push_buttons", "sweep_to_dustpan_of_size"])

@@ -3,8 +3,8 @@ waypoints rigid in the frames of the objects they act on.
 
 Determinism, idle success and expert success of every registered task: test_envs.py, test_experts.py."""
 
-import numpy as np
 import pytest
+from conftest import assert_rigid_in_anchor_frames
 
 import task_defs.close_jar
 import task_defs.meat_off_grill
@@ -47,30 +47,7 @@ def test_instructions_verbatim_for_every_variation(task):
 
 
 # ----- waypoints rigid in their objects' frames ---------------------------------------------------
-def waypoints_in_anchor_frames(env, seed, variation):
-    """{waypoint name: its pose in its anchor's frame} for the expert of the scene at reset."""
-    env.reset(seed=seed, options={"variation": variation})
-    base = env.unwrapped
-    out = {}
-    for wp in base.expert():
-        anchor = base.scene.actors.get(wp.anchor) or base.scene.articulations.get(wp.anchor)
-        assert anchor is not None, f"{wp.name}: anchor {wp.anchor!r} is not a scene entity"
-        out[wp.name] = anchor.pose.sp.inv() * wp.pose
-    return out
-
-
-def assert_one_mode(poses, degrees=3.0, metres=0.003):
-    """All ``poses`` (one waypoint over many scenes) within ``degrees`` and ``metres`` of the first."""
-    first = poses[0]
-    for pose in poses[1:]:
-        turn = 2 * np.degrees(np.arccos(min(1.0, abs(float(np.dot(first.q, pose.q))))))
-        assert turn < degrees and np.linalg.norm(pose.p - first.p) < metres, (first, pose)
-
-
 @pytest.mark.parametrize("variation", [0, 1])
 def test_turn_tap_waypoints_are_rigid_in_the_tap_frame(make_env, variation):
     """The grasp never flips by pi with the tap's yaw (it did in 22 of 40 seeds with wrist centring)."""
-    env = make_env("turn_tap")
-    scenes = [waypoints_in_anchor_frames(env, seed, variation) for seed in range(10)]
-    for name in ("grasp", "turn"):
-        assert_one_mode([scene[name] for scene in scenes])
+    assert_rigid_in_anchor_frames(make_env("turn_tap"), variation)
