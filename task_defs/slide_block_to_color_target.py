@@ -13,9 +13,19 @@ behind the block, then one push (2 waypoints). Blue and yellow: push along the t
 off 10 cm, go round, push along y (5 waypoints).
 
 Port choices: heights are fingertip heights (our TCP sits 9.5 mm above the fingertips); the two
-fingers are spread across each push direction so both touch the block's face; the pushes are
-straight Cartesian lines (RLBench plans them in joint space with no obstacles, which for these
-short moves is close to a straight line; ours must not dip the fingertips, 8 mm up, into the table).
+fingers are spread across each push direction so both touch the block's face; every move after the
+first is a straight Cartesian line (RLBench plans them in joint space with no obstacles, which for
+these short moves is close to a straight line; ours must not dip the fingertips, 8 mm up, into the
+table).
+
+Frames: every pose is fixed in the task's layout, the frame of the target square (anchor
+``target<v+1>``): the hand's yaw (of ``yaw_pose(p, yaw) * TOP_DOWN``) is each push's own direction
+in the task frame, of the two equivalent finger spreads always that one (an earlier rule chose by
+the world yaw and flipped between neighbouring placements). The hand then turns +90 deg between the
+two pushes of blue and yellow; in placements where that turn would take the wrist joint past its
+limit no straight line exists, and the reset's reachability check, which keeps 0.15 rad from the
+joint limits, re-draws the placement (seeds 0-29: 20 % of blue placements re-drawn, 10 % of green's,
+footprint re-draws included).
 """
 
 import numpy as np
@@ -24,7 +34,7 @@ import sapien
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.blocks import build_cube, build_square, sensor_box
 from polarnet_ms.sim.conditions import DetectedIn
-from polarnet_ms.sim.poses import task_local, yaw_of
+from polarnet_ms.sim.poses import task_local
 from polarnet_ms.sim.waypoints import FINGERTIP_BEYOND_TCP, TOP_DOWN, Waypoint
 
 BLOCK_EDGE, BLOCK_MASS, BLOCK_XY = 0.05625, 0.356, (0.025, -0.025)
@@ -58,6 +68,7 @@ class SlideBlockToColorTarget(RLBenchEnv):
     task_name = "slide_block_to_color_target"
     variation_count = 4
     task_bounds = ((-0.27, 0.28), (-0.35, 0.20))  # the four squares and the yellow path
+    feasibility_joint_margin = 0.15  # rad: a push that starts with the wrist at its limit has no straight path
 
     def load_task(self):
         self.block = build_cube(self.scene, "block", BLOCK_EDGE, (1.0, 0.0, 0.0), BLOCK_MASS)
@@ -84,10 +95,7 @@ class SlideBlockToColorTarget(RLBenchEnv):
     def _hand(self, xy, tip_z: float, push_direction: float) -> sapien.Pose:
         """TCP pose with the fingertips at task (x, y, tip_z), pointing down, fingers spread
         across ``push_direction`` (task-frame rad; TOP_DOWN spreads them along the yaw's +90 deg)."""
-        world_yaw = yaw_of(self.task_pose) + push_direction
-        # The fingers are symmetric under 180 deg: keep the world yaw in [-pi/2, pi/2), near the wrist's rest.
-        yaw = (world_yaw + np.pi / 2) % np.pi - np.pi / 2 - yaw_of(self.task_pose)
-        return task_local(self.task_pose, (*xy, tip_z + FINGERTIP_BEYOND_TCP), yaw) * TOP_DOWN
+        return task_local(self.task_pose, (*xy, tip_z + FINGERTIP_BEYOND_TCP), push_direction) * TOP_DOWN
 
     def expert(self):
         path, pushes = PATHS[self.variation], PUSH_ENDS[self.variation]
@@ -96,11 +104,12 @@ class SlideBlockToColorTarget(RLBenchEnv):
         for k in range(len(path)):
             end = k if k in pushes else k + 1 if k + 1 in pushes else None
             directions.append(push_yaw(path, end) if end is not None else directions[-1])
+        target = self.squares[self.variation].name  # the path is fixed in the layout, as the target square
         for k, xy in enumerate(path):
             last = k == len(path) - 1
             pose = self._hand(xy, FINAL_PUSH_Z if last else PUSH_Z, directions[k])
             if k == 0:
-                yield Waypoint(pose, gripper=0.5, name="behind_block")
+                yield Waypoint(pose, gripper=0.5, name="behind_block", anchor=target)
             else:
-                yield Waypoint(pose, ignore_collisions=True, linear=k in pushes,
-                               name="push" if k in pushes else "reposition")
+                yield Waypoint(pose, ignore_collisions=True, linear=True,
+                               name="push" if k in pushes else "reposition", anchor=target)
