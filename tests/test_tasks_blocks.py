@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import sapien
+from conftest import assert_rigid_in_anchor_frames
 
 import task_defs.reach_and_drag as reach_and_drag
 import task_defs.slide_block_to_color_target as slide_block
@@ -34,18 +35,6 @@ def make_env():
     yield get
     for env in cache.values():
         env.close()
-
-
-def _in_anchor(base, waypoint) -> np.ndarray:
-    """(4, 4) ``waypoint``'s pose in the frame of its anchor (an actor or articulation of the scene)."""
-    anchor = base.scene.actors.get(waypoint.anchor) or base.scene.articulations.get(waypoint.anchor)
-    assert anchor is not None, (waypoint.name, waypoint.anchor)
-    return (anchor.pose.sp.inv() * waypoint.pose).to_transformation_matrix()
-
-
-def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
-    """Angle (deg) of the rotation between the (3, 3) rotations ``a`` and ``b``."""
-    return float(np.degrees(np.arccos(np.clip((np.trace(a.T @ b) - 1) / 2, -1.0, 1.0))))
 
 
 # ----- slide_block_to_color_target ----------------------------------------------------------------
@@ -81,18 +70,9 @@ def test_slide_block_path_is_fixed_in_the_target_frame(make_env):
     """Every pose of a variation's path, the first (the hand behind the block) included, is the same
     in the target square's frame whatever the placement: one mode per variation."""
     env = make_env("slide_block_to_color_target")
-    paths = {}
-    for seed in range(12):
-        env.reset(seed=seed, options={"variation": seed % 4})
-        base = env.unwrapped
-        waypoints = list(base.expert())
-        assert {wp.anchor for wp in waypoints} == {base.squares[seed % 4].name}
-        paths.setdefault(seed % 4, []).append([_in_anchor(base, wp) for wp in waypoints])
-    for v, runs in paths.items():
-        for run in runs[1:]:
-            for first, pose in zip(runs[0], run):
-                assert _angle_deg(first[:3, :3], pose[:3, :3]) < 0.5, v
-                assert np.allclose(first[:3, 3], pose[:3, 3], atol=1e-4), v
+    for v in range(4):
+        assert_rigid_in_anchor_frames(env, v, seeds=range(3))
+        assert {wp.anchor for wp in env.unwrapped.expert()} == {env.unwrapped.squares[v].name}
 
 
 # ----- reach_and_drag ---------------------------------------------------------------------------------
