@@ -13,7 +13,9 @@ chocolate jello (8.5 x 3.5 x 7), strawberry jello (7.5 x 3 x 6), spam (9.5 x 5 x
 (9 x 4 x 13.5); cans of soup (6.4 cm wide, 9.5 tall), tuna (6.4, 3.4) and coffee (6.8, 12); a
 mustard bottle (8.5 x 5 x 12 with a cap). An open-fronted cupboard on legs, its front facing the
 task's -x at x 0.08: 0.26 m deep, 0.46 m wide, its bottom shelf (the floor) 0.30 m above the
-table and 0.46 m of headroom under its roof (top 0.775 m). RLBench's keyframes rise to 0.64 m
+table and 0.46 m of headroom under its roof (top 0.775 m); the roof and the sides stand 5 cm
+behind the shelf's front edge (flush with it, the roof touched the Panda's hand at its start pose in
+every placement the workspace allows, and the first planned move then ignored it). RLBench's keyframes rise to 0.64 m
 above the table, so its cupboard is elevated; ours has the headroom for the hand, wrist and
 forearm above an item set on the shelf (the wrist rises 0.30 m above the TCP). Its back is open
 above a 4 cm rail, so the front camera, behind it, sees through to the robot.
@@ -21,7 +23,7 @@ Success: nothing grasped AND the item overlaps the ``success`` box on the bottom
 interior's floor area, 0.10 m tall).
 Expert (5 waypoints; RLBench's are unknown beyond wp1 being the item's grasp point): 10 cm above
 the item's grasp point, open; top-down at the grasp point (2 cm under the top, half way up
-short items), close (ignore_collisions); lift to 5 cm above the entry height (ignore_collisions);
+short items), straight down (linear), close (ignore_collisions); lift to 5 cm above the entry height (ignore_collisions);
 the item's bottom 1.5 cm above the shelf 12 cm in front of the cupboard; straight in to 8 cm
 behind the front (linear, ignore_collisions), open. The first three are rigid in the item's frame
 (anchor: the item), the last two in the cupboard's (anchor ``cupboard``): there the hand's yaw is
@@ -30,8 +32,9 @@ in the hand, measured once held. Grasp rule, in the item's visible geometry: a b
 bottle) is gripped across its thin side, of the two grasps on that finger line (the item looks
 the same turned by pi) the one that turns the hand least (at most pi/2) to its pose in the
 cupboard; a can, the same from every side, with the fingers already along the cupboard's width
-(no turn). A placement whose waypoints the arm cannot reach is re-drawn at reset (the base
-class's reachability check), e.g. a task yaw that would put the wrist past its limit on the turn.
+(no turn). A placement whose waypoints the arm cannot reach within 0.15 rad of its joint limits
+(the straight descent starts where a planned path left the arm) is re-drawn at reset by the base
+class: mostly a grasp that would put the wrist near its limit (~20 % of first placements).
 Deviations: RLBench samples the items over its whole workspace; ours lie on the table in front
 of the cupboard (a spot under or behind it could not be reached). The sizes and colours are ours.
 RLBench attaches a grasped item; here the pads hold it by friction. Our highest keyframe (the
@@ -101,6 +104,7 @@ class PutGroceriesInCupboard(RLBenchEnv):
     task_name = "put_groceries_in_cupboard"
     variation_count = 9
     base_rotation_bounds = (-1.0, 1.0)
+    feasibility_joint_margin = 0.15  # rad: the straight grasp descent starts where a planned path left the arm
     task_bounds = ((SPAWN_CENTRE[0] - SPAWN_HALF[0], CUPBOARD.back_x), (-SPAWN_HALF[1], SPAWN_HALF[1]))
 
     def load_task(self):
@@ -174,7 +178,7 @@ class PutGroceriesInCupboard(RLBenchEnv):
         down, placed = (yaw_pose([0, 0, 0], grasp_yaw) * TOP_DOWN).q, (yaw_pose([0, 0, 0], task_yaw) * TOP_DOWN).q
         grasp = sapien.Pose(bottom + [0.0, 0.0, shape.grasp_height], down)
         yield Waypoint(raised(grasp, ABOVE), gripper=1.0, name="above_item", anchor=name)
-        yield Waypoint(grasp, gripper=0.0, ignore_collisions=True, name="grasp", anchor=name)
+        yield Waypoint(grasp, gripper=0.0, ignore_collisions=True, linear=True, name="grasp", anchor=name)
         entry_z = self.task_pose.p[2] + CUPBOARD.shelf_z + ENTRY_GAP + shape.grasp_height
         yield Waypoint(raised(grasp, entry_z + LIFT - grasp.p[2]), ignore_collisions=True, name="lift", anchor=name)
         # The item's bottom ENTRY_GAP over the shelf, in front of the cupboard then inside it; the

@@ -207,7 +207,10 @@ class CupboardShape:
     """An open-fronted wooden cupboard on four legs, in the task frame (z = 0 the table top); its
     front faces -x. The bottom shelf (its floor) is ``shelf_z`` above the table; the interior is
     ``interior_height`` tall, room for the hand, wrist and forearm above an item set on the shelf.
-    Its back is open above a ``back_lip`` tall rail, so the front camera (behind it) sees through."""
+    The roof and the sides stand ``recess`` behind the shelf's front edge, clear of the Panda's hand
+    at its start pose (at the roof's height, up to 3.2 cm behind the shelf's front for the placements
+    the workspace allows: a roof flush with the front touched it in every scene). Its back is open above a ``back_lip`` tall rail, so the
+    front camera (behind it) sees through."""
     front_x: float = 0.08
     depth: float = 0.26
     half_width: float = 0.23
@@ -215,6 +218,7 @@ class CupboardShape:
     interior_height: float = 0.46
     board: float = 0.015
     back_lip: float = 0.04
+    recess: float = 0.05
 
     @property
     def back_x(self) -> float:
@@ -230,15 +234,17 @@ CUPBOARD_WOOD = (0.80, 0.70, 0.55)
 
 
 def build_cupboard(scene, name: str = "cupboard"):
-    """A kinematic cupboard: floor (the bottom shelf), roof, two sides, a back lip and four legs."""
+    """A kinematic cupboard: floor (the bottom shelf), roof and two sides (set back by ``recess``), a
+    back lip and four legs."""
     c = CUPBOARD
     builder = scene.create_actor_builder()
     cx, half_d, t = (c.front_x + c.back_x) / 2, c.depth / 2, c.board
     add_box(builder, (cx, 0, c.shelf_z - t / 2), (half_d, c.half_width, t / 2), CUPBOARD_WOOD)        # shelf
-    add_box(builder, (cx, 0, c.roof_z + t / 2), (half_d, c.half_width, t / 2), CUPBOARD_WOOD)         # roof
+    box_x, box_half_d = cx + c.recess / 2, half_d - c.recess / 2
+    add_box(builder, (box_x, 0, c.roof_z + t / 2), (box_half_d, c.half_width, t / 2), CUPBOARD_WOOD)  # roof
     side_half_z = (c.roof_z - c.shelf_z) / 2 + t
     for y in (-c.half_width + t / 2, c.half_width - t / 2):
-        add_box(builder, (cx, y, (c.shelf_z + c.roof_z) / 2), (half_d, t / 2, side_half_z), CUPBOARD_WOOD)
+        add_box(builder, (box_x, y, (c.shelf_z + c.roof_z) / 2), (box_half_d, t / 2, side_half_z), CUPBOARD_WOOD)
     add_box(builder, (c.back_x - t / 2, 0, c.shelf_z + c.back_lip / 2), (t / 2, c.half_width, c.back_lip / 2),
             CUPBOARD_WOOD)
     leg_z = (c.shelf_z - t) / 2
