@@ -50,6 +50,9 @@ class SetAbstraction(nn.Module):
 
     The first conv is linear in [dp, f_j], so W [dp; f_j] = W_dp dp + W_f f_j: W_f is applied once per
     point before grouping instead of once per (centre, neighbour) pair (K/2 = 16x fewer multiply-adds).
+    W_dp stays per pair: moving it too (W_dp p_j / r - W_dp c / r) would save 0.2 % of a step's FLOPs
+    but subtract two products of up to |p| / r = 20 (first stage), so that h carries 10-20x float32's
+    rounding of the per-pair form (measured: the model's gradients 2 % from float64 instead of 0.1 %).
     The last conv, its BatchNorm and the max run as one op (``fused.linear_bn_max``); ``fused = False``
     runs them as three (the reference the tests and the benchmark compare with)."""
 

@@ -1,0 +1,224 @@
+"""The FLOP-saving rewrites of the model compute the reference layers' function.
+
+- SA tail (``fused.linear_bn_max``): Linear -> BatchNorm -> max over K with the plain layers' three
+  matrix products, block by block;
+- cross-attention to the text tokens with the query and output projections moved onto the tokens.
+The references are the plain layers (``SetAbstraction.fused = False``, ``Fusion.reassociate = False``,
+the textbook feature propagation): float64 to rounding, float32 within its tolerance, bf16 within bf16's.
+"""
+
+import copy
+import functools
+from pathlib import Path
+
+import pytest
+import torch
+
+from polarnet_ms.model import PolarNet, PolarNetConfig, build_polarnet, fused
+from polarnet_ms.model.fusion import Fusion, reassociation_pays
+from polarnet_ms.model.geometry import build_geometry
+from polarnet_ms.model.pointnext import SetAbstraction
+
+SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints"
+
+
+def _inputs(b=3, n=128, c=10, text_dim=384, seed=0, dtype=torch.float64):
+    g = torch.Generator().manual_seed(seed)
+    fts = torch.randn(b, n, c, generator=g)
+    fts[..., :3] = torch.rand(b, n, 3, generator=g) * 2 - 1
+    state = torch.tensor([[0.1, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0]]).repeat(b, 1)
+    txt_mask = torch.ones(b, 6, dtype=torch.bool)
+    txt_mask[1, 4:] = False                                            # a padded instruction
+    args = (fts, torch.tensor([[0.2, 0.0, 1.0]]).repeat(b, 1), torch.full((b,), 0.8), torch.arange(b),
+            state, torch.randn(b, 6, text_dim, generator=g), txt_mask)
+    return [a.to(dtype) if a.is_floating_point() else a for a in args]
+
+
+def _reference_fp(fp, skip, coarse, idx, w):
+    """Feature propagation as the textbook writes it: interpolate, concatenate, 2x conv + BN + ReLU."""
+    up = (torch.stack([coarse[b][idx[b]] for b in range(len(idx))]) * w.unsqueeze(-1).to(coarse.dtype)).sum(2)
+    return fp.mlp(torch.cat([skip, up], dim=-1))
+
+
+def _reference(model):
+    ref = copy.deepcopy(model)
+    for mod in ref.modules():
+        if isinstance(mod, SetAbstraction):
+            mod.fused = False
+        if isinstance(mod, Fusion):
+            mod.reassociate = False
+    for fp in ref.decoder.stages:
+        fp.forward = functools.partial(_reference_fp, fp)
+    return ref
+
+
+def _no_dropout(model):
+    """Dropout off (the reassociated attention draws its mask on the same weights, but not from the
+    same random stream as nn.MultiheadAttention)."""
+    for mod in model.modules():
+        if isinstance(mod, torch.nn.Dropout):
+            mod.p = 0.0
+        if isinstance(mod, torch.nn.MultiheadAttention):
+            mod.dropout = 0.0
+    return model
+
+
+def _randomise_norms(model, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    for mod in model.modules():                                        # signs of gamma both ways
+        if isinstance(mod, torch.nn.BatchNorm1d):
+            mod.weight.data = (torch.rand(mod.weight.shape, generator=g) * 3 - 1.5).to(mod.weight.dtype)
+            mod.running_mean.uniform_(-0.5, 0.5, generator=g)
+            mod.running_var.uniform_(0.5, 2, generator=g)
+
+
+def _loss(out):
+    return (out["pos"].sum() + out["quat"].square().sum() + out["open_logit"].sum()
+            + out["collision_logit"].sum() + (out["heatmap"] * torch.linspace(0, 1, out["heatmap"].shape[1],
+                                                                               dtype=out["heatmap"].dtype)).sum())
+
+
+def _compare(model, ref, args, rtol, atol, grad_rtol, grad_atol, train=True):
+    model.train(train), ref.train(train)
+    out, expect = model(*args), ref(*args)
+    for key in ("pos", "quat", "open_logit", "collision_logit", "heatmap"):
+        torch.testing.assert_close(out[key], expect[key], rtol=rtol, atol=atol, msg=key)
+    if not train:
+        return
+    _loss(out).backward()
+    _loss(expect).backward()
+    for (name, p), q in zip(model.named_parameters(), ref.parameters()):
+        torch.testing.assert_close(p.grad, q.grad, rtol=grad_rtol, atol=grad_atol, msg=name)
+    for (name, b), c in zip(model.named_buffers(), ref.buffers()):
+        torch.testing.assert_close(b, c, rtol=rtol, atol=atol, msg=name)
+
+
+@pytest.mark.parametrize("train", [True, False])
+def test_rewritten_model_computes_the_reference_function_float64(train, monkeypatch):
+    """Every rewrite at once against the plain layers, float64: outputs, every gradient, the BatchNorm
+    running statistics. Blocks of a few centres, so every stage runs several blocks and a partial last one."""
+    monkeypatch.setattr(fused, "BLOCK_BYTES", 3 * 32 * 16 * 8 + 8)      # 3 centres of stage 1's (32 x 16) y', float64
+    torch.manual_seed(0)
+    model = _no_dropout(build_polarnet(width=8, num_layers=2).double())
+    _randomise_norms(model)
+    ref = _reference(model)
+    _compare(model, ref, _inputs(), 1e-9, 1e-11, 1e-7, 1e-10, train)
+
+
+def test_rewritten_model_within_float32_tolerance():
+    """The same comparison in float32 (the precision CPUs without native bf16 train in), default blocks.
+    Outputs agree to float32 rounding. Gradients pass through maxes over neighbours and BatchNorms, which
+    amplify rounding (the plain layers' own float32 gradients are ~1e-3 from float64 here), so each
+    parameter's gradient is held to its float64 value as closely as the plain layers' is (2x + 1e-4)."""
+    torch.manual_seed(0)
+    model = _no_dropout(build_polarnet(width=16, num_layers=2))
+    _randomise_norms(model)
+    ref = _reference(model)
+    args = _inputs(b=4, n=256, dtype=torch.float32)
+    exact = _reference(model).double()
+    model.train(), ref.train(), exact.train()
+    out, expect = model(*args), ref(*args)
+    for key in ("pos", "quat", "open_logit", "collision_logit", "heatmap"):
+        torch.testing.assert_close(out[key], expect[key], rtol=1e-4, atol=1e-5, msg=key)
+    _loss(out).backward()
+    _loss(expect).backward()
+    _loss(exact(*[a.double() if a.is_floating_point() else a for a in args])).backward()
+    for (name, p), q, e in zip(model.named_parameters(), ref.parameters(), exact.parameters()):
+        scale = e.grad.norm().item() + 1e-12
+        err, ref_err = (p.grad - e.grad).norm().item() / scale, (q.grad - e.grad).norm().item() / scale
+        assert err <= 2 * ref_err + 1e-4, (name, err, ref_err)
+        torch.testing.assert_close(p.grad, q.grad, rtol=5e-2, atol=5e-2 * e.grad.abs().max().item() + 1e-6, msg=name)
+
+
+def test_duplicate_neighbours_share_the_max_as_amax_does():
+    """Padded ball-query rows repeat their first hit: the repeated y' rows tie at the max, and the tail's
+    gradient is shared among them as amax's backward shares it (float64, to rounding)."""
+    torch.manual_seed(0)
+    sa = SetAbstraction(8, 16, 0.05).double()                           # a small radius: most rows padded
+    _randomise_norms(sa)
+    pos = (torch.rand(2, 64, 3) * 2 - 1).double()
+    geo = build_geometry(pos.float(), radius=0.05, stages=1)
+    assert (geo.group[0][..., 1] == geo.group[0][..., 0]).float().mean() > 0.5
+    f = torch.randn(2, 64, 8, dtype=torch.float64, requires_grad=True)
+    args = (geo.pos[0].double(), geo.pos[1].double(), geo.sample[0], geo.group[0])
+    ref = copy.deepcopy(sa)
+    ref.fused = False
+    weight = torch.randn(2, 32, 16, dtype=torch.float64)
+    (sa(f, *args) * weight).sum().backward()
+    grad_f, f.grad = f.grad, None
+    (ref(f, *args) * weight).sum().backward()
+    torch.testing.assert_close(grad_f, f.grad, rtol=1e-9, atol=1e-12)
+    for (name, p), q in zip(sa.named_parameters(), ref.parameters()):
+        torch.testing.assert_close(p.grad, q.grad, rtol=1e-9, atol=1e-12, msg=name)
+
+
+def test_tail_op_backward_once_only():
+    h = torch.randn(4, 8, 6, requires_grad=True)
+    lin, norm = torch.nn.Linear(6, 5, bias=False), torch.nn.BatchNorm1d(5)
+    out = fused.linear_bn_max(h, lin, norm)
+    out.sum().backward(retain_graph=True)
+    with pytest.raises(RuntimeError, match="twice"):
+        out.sum().backward()
+
+
+def test_tail_op_in_bf16_autocast_is_as_close_to_float32_as_the_plain_layers():
+    """Under bf16 autocast (CPUs with native bf16) the products run in bf16 and the statistics in float32.
+    bf16's rounding moves some maxes to another neighbour, so the gradients move by several % whichever
+    way the tail is computed: the op is held to the plain layers' own bf16 error."""
+    torch.manual_seed(0)
+    h = torch.relu(torch.randn(256, 32, 64))
+    lin, norm = torch.nn.Linear(64, 128, bias=False), torch.nn.BatchNorm1d(128)
+    norm.weight.data.uniform_(-1.5, 1.5)
+    g = torch.randn(256, 128)
+
+    def plain(x):
+        return norm(lin(x).reshape(-1, 128)).reshape(256, 32, 128).amax(1)
+
+    res = {}
+    for name, f in (("op", lambda x: fused.linear_bn_max(x, lin, norm)), ("plain", plain)):
+        for bf16 in (False, True):
+            x = h.clone().requires_grad_()
+            lin.zero_grad(), norm.zero_grad()
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                out = f(x)
+            (out.float() * g).sum().backward()
+            res[name, bf16] = (out.float().detach(), x.grad.float(), lin.weight.grad.clone(), norm.weight.grad.clone())
+    for a, b, c in zip(res["op", True], res["plain", True], res["plain", False]):
+        err, plain_err = ((a - c).norm() / c.norm()).item(), ((b - c).norm() / c.norm()).item()
+        assert err <= 1.25 * plain_err + 0.005, (err, plain_err)
+
+
+def test_cross_attention_reassociation_pays_only_for_few_tokens():
+    assert reassociation_pays(128, 9, 512, 8) and reassociation_pays(128, 40, 512, 8)
+    assert not reassociation_pays(128, 77, 512, 8)                       # CLIP's longest instructions
+
+
+def test_cross_attention_with_many_tokens_takes_the_plain_path():
+    """L * heads >= d: the layer's own forward (and the same function either way)."""
+    torch.manual_seed(0)
+    fusion = _no_dropout(Fusion(32, 16, 12, 1, nhead=4)).double().train()
+    args = (torch.randn(2, 8, 32), torch.randn(2, 8, 3), torch.arange(2),
+            torch.tensor([[0.1, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0]] * 2), torch.randn(2, 5, 12),
+            torch.ones(2, 5, dtype=torch.bool))
+    args = [a.double() if a.is_floating_point() else a for a in args]
+    ref = copy.deepcopy(fusion)
+    ref.reassociate = False
+    torch.testing.assert_close(fusion(*args), ref(*args), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["open_drawer.pt", "multitask3.pt"])
+def test_shipped_checkpoints_give_the_reference_outputs(name):
+    """The rewrites keep every parameter's name and shape: the exported checkpoints load unchanged, and
+    in eval mode (folded BatchNorm, as the policy runs) give the plain layers' outputs."""
+    from polarnet_ms.checkpoint import load_checkpoint
+
+    ck = load_checkpoint(SHIPPED / name)
+    model = PolarNet(PolarNetConfig.from_dict(ck["model_config"]))
+    model.load_state_dict(ck["model"])
+    model.eval()
+    ref = _reference(model).eval()
+    args = _inputs(b=2, n=2048, text_dim=model.cfg.text_dim, dtype=torch.float32)
+    with torch.inference_mode():
+        out, expect = model(*args), ref(*args)
+    for key in ("pos", "quat", "open_logit"):
+        torch.testing.assert_close(out[key], expect[key], rtol=1e-4, atol=2e-5, msg=key)
