@@ -222,3 +222,25 @@ def test_shipped_checkpoints_give_the_reference_outputs(name):
         out, expect = model(*args), ref(*args)
     for key in ("pos", "quat", "open_logit"):
         torch.testing.assert_close(out[key], expect[key], rtol=1e-4, atol=2e-5, msg=key)
+
+
+def test_auto_precision_is_bf16_only_where_the_cpu_has_it_natively(monkeypatch):
+    """``--precision auto`` on a CPU: bf16 with AMX-BF16 or AVX512-BF16 (or Arm's BF16), float32 with AVX2
+    or plain AVX512 (where bf16 is emulated); the reason names the flags either way."""
+    from polarnet_ms import precision
+
+    cases = {("avx2", "fma"): False, ("avx512f", "avx512bw", "avx512vl"): False,
+             ("avx512f", "avx512_bf16"): True, ("avx512f", "amx_tile", "amx_bf16"): True, ("asimd", "bf16"): True}
+    for flags, native in cases.items():
+        monkeypatch.setattr(precision, "cpu_flags", lambda flags=flags: frozenset(flags))
+        choice = precision.choose("auto", torch.device("cpu"))
+        assert choice.bf16 is native and choice.reason.startswith("auto: "), (flags, choice)
+        assert ("emulated" not in choice.reason) is native
+        assert any(f in choice.reason for f in flags), choice
+        assert precision.choose("fp32", torch.device("cpu")).bf16 is False
+        forced = precision.choose("bf16", torch.device("cpu"))
+        assert forced.bf16 and (("emulated" in forced.reason) is not native)
+    monkeypatch.setattr(precision, "cpu_flags", lambda: None)
+    assert not precision.choose("auto", torch.device("cpu")).bf16
+    with pytest.raises(ValueError):
+        precision.choose("fp16", torch.device("cpu"))
