@@ -59,7 +59,8 @@ def test_expert_beats_noop_on_every_task(expert_run, tmp_path, capsys):
     report = json.loads((expert_run / "report.json").read_text())
     assert report["collisions"] == "check" and report["errors"] == 0
     assert report["per_task"]["reach_and_drag"]["flagged_moves"] >= 4   # its drag, flagged, in every episode
-    assert report["per_task"]["open_drawer"]["flagged_moves"] == 0
+    noop_report = json.loads((tmp_path / "noop" / "report.json").read_text())
+    assert all(v["flagged_moves"] == 0 for v in noop_report["per_task"].values())  # noop never sets the flag
     assert report["run"]["provenance"]["versions"]["sapien"] == "3.0.3"
     assert all(sum(v["moves_by_planner"].values()) >= v["mean_keysteps"] * v["n"] - v["n"]
                for v in report["per_task"].values())    # every step's move is counted by its planner
