@@ -2,7 +2,9 @@
 
 Variations (5, RLBench order): cube, cylinder, triangular prism, star, moon.
 Randomisation: all five shapes are sampled on a 0.421 x 0.3005 m boundary centred at (0, 0.125)
-(yaw +-pi, centres at least 0.05 m apart); whole-task yaw +-pi.
+(yaw +-pi, centres at least 0.05 m apart), the target first: it is re-sampled where the expert's
+hand over its grasp would meet the sorter, and each other shape where it would stand within the
+target's open fingers (3 mm margin); whole-task yaw +-pi.
 Scene: a static shape-sorter box at (0, -0.15): a 0.20 x 0.20 m plate, 1 cm thick, its top 0.13 m
 above the table, on four walls. Its holes (task frame, RLBench's drop points): star (0, -0.149),
 moon (0.059, -0.202) turned 130 deg, triangular prism (0.050, -0.095), cube (-0.049, -0.101),
@@ -14,17 +16,23 @@ with blunted tips, 3.5 cm thick (yellow), and a 6 x 4 cm crescent moon, 3.5 cm t
 2.2 cm flat at the bottom of its bite (light green).
 Success: the shape overlaps a 0.16 x 0.16 m box under the sorter's centre, from the table up
 0.10 m, i.e. it is inside the sorter (RLBench: no NothingGrasped).
-Expert (5 waypoints, RLBench's): 7.5 cm above the grasp; the grasp, top-down with the fingers
-across the shape 1.2 cm below its top, close (ignore_collisions); lift until the TCP is 6.4 cm
-above the plate (ignore_collisions); 5 cm above the drop pose; the drop pose, the shape turned to
-its hole (modulo its symmetry) with its bottom 8 mm into the hole (the arm stops ~3 mm short),
-open (ignore_collisions, linear). Each carry pose comes from the shape's pose in the hand just
-before the move. Of the grasps across the shape (between faces; vertex to opposite side; tip
-against opposite tip; any way for the cylinder; from the moon's back into its bite) the expert
-takes one whose 21 cm wide hand and fingers clear the sorter and whose open fingers clear the
-other shapes, keeping the wrist joint nearest its centre over the turn to the hole; if all are
-blocked it falls back on worse grasps (the cube edge to edge, the moon across its horns' roots).
-
+Expert (5 waypoints, RLBench's): 7.5 cm above the grasp; straight down to the grasp, top-down with
+the fingers across the shape 1.2 cm below its top, close (ignore_collisions); straight up until the
+TCP is 6.4 cm above the plate (ignore_collisions) (these three rigid in the shape's frame, anchor:
+the shape); a straight move to 5 cm above the drop pose; straight down to the drop pose, the shape
+turned to its hole (modulo its symmetry) with its bottom 8 mm into the hole (the arm stops ~3 mm
+short), open (ignore_collisions) (these two rigid in the sorter's frame, anchor ``shape_sorter``;
+the TCP from the shape's pose in the hand just before the move). Every move after the first is a
+straight line (``linear``), so the reset's reachability check follows the path the arm takes. Grasp rule: each shape has one grasp across it (its first grip axis: between
+faces for the cube; vertex to opposite side for the prism; tip against opposite tip for the star;
+across the cylinder; from the moon's back into its bite), fingers in a fixed order, so the drop
+is one TCP pose in the sorter's frame. Of the grasps the shape's symmetry makes look the same
+(the cube's 4, the prism's 3, the star's 5, the cylinder's 24; the moon has one), the expert takes
+the one that needs the smallest turn to put the shape in its hole (at most half its symmetry
+period; up to pi for the moon). A placement whose waypoints the arm cannot reach on those lines
+within 0.15 rad of its joint limits (the wrist past its limit over the turn, most often with the
+moon; ~15 % of first placements) is re-drawn at reset by the base class: near a limit the arm
+strayed 7 mm off the straight drop and the shape tilted out of the fingers on the plate's edge.
 Deviations: the cylinder is 4.75 cm across (RLBench 4.55 cm) so that it cannot pass the cube's
 hole, which a 2 mm clearance would otherwise allow; RLBench's cylinder starts tilted and falls
 during the settling steps, ours stands upright. The star's tips and the moon's bite are flattened
@@ -44,8 +52,8 @@ from polarnet_ms.sim.blocks import sensor_box
 from polarnet_ms.sim.conditions import DetectedIn
 from polarnet_ms.sim.poses import nearest_equivalent, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.shapes import (SORTER, SORTER_SHAPES, build_shape_sorter, build_sorter_shape, carry_held,
-                                    carry_wrist_yaw, offset_polygon, placed)
-from polarnet_ms.sim.spawn import SpawnBoundary
+                                    offset_polygon, placed)
+from polarnet_ms.sim.spawn import BoundaryError, SpawnBoundary
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 OPTIONS = ("cube", "cylinder", "triangular prism", "star", "moon")
@@ -64,6 +72,7 @@ DROP_DEPTH = 0.008            # the shape's bottom below the plate's top when re
 FINGERS = np.array([[sign * r, a] for sign in (-1, 1) for r in (0.04, 0.05, 0.06) for a in (-0.011, 0.0, 0.011)])
 HAND = np.array([[r, a] for r in np.linspace(-0.105, 0.105, 8) for a in (-0.032, 0.0, 0.032)])
 HAND_CLEARANCE = 0.003
+SPAWN_TRIES = 20              # samples per shape, and fresh boundaries, before giving up
 
 
 def hole_footprint(name: str) -> np.ndarray:
@@ -72,11 +81,41 @@ def hole_footprint(name: str) -> np.ndarray:
     return placed(offset_polygon(SORTER_SHAPES[name].footprint, HOLE_CLEARANCE), np.array([x, y]) - SORTER_AT, yaw)
 
 
+def grasp_plan(name: str, xy, yaw: float, hole_yaw: float) -> tuple[np.ndarray, float, float]:
+    """(TCP (x, y), hand yaw, the shape's yaw in its hole) for shape ``name`` standing at ``xy``
+    turned ``yaw``, its hole turned ``hole_yaw`` (all in one frame: task or world).
+
+    The drop pose is one pose in the sorter's frame: the hand over the hole as the shape's first
+    grip axis (``grip_axes[0]``, fingers closing along it, the hand's yaw ``axis - pi/2``) holds the
+    shape set square in its hole. The shape goes in at the yaw, among its symmetric ones, nearest
+    to its yaw now (a turn of at most half its period); the grasp is that axis turned with it: a
+    grasp the shape's look cannot tell from the canonical one, chosen by the hole."""
+    spec = SORTER_SHAPES[name]
+    target = nearest_equivalent(hole_yaw, yaw, spec.period)
+    in_shape = hole_yaw - target          # a multiple of the period: the same grasp to the eye
+    axis = spec.grip_axes[0]
+    centre = placed(spec.grip_centre(axis)[None], xy, yaw + in_shape)[0]
+    return centre, yaw + in_shape + axis - np.pi / 2, target
+
+
+def hand_points(tcp_xy, hand_yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """(open fingers, hand body) points of a top-down hand at ``tcp_xy`` turned ``hand_yaw``."""
+    closing = hand_yaw + np.pi / 2        # TOP_DOWN closes along the hand's y
+    c, s = np.cos(closing), np.sin(closing)
+    return tuple(np.asarray(tcp_xy) + points @ np.array([[c, s], [-s, c]]) for points in (FINGERS, HAND))
+
+
+def sorter_gap(points) -> float:
+    """Smallest gap (m) from task-frame ``points`` to the sorter's footprint."""
+    return float(np.linalg.norm(np.maximum(np.abs(np.asarray(points) - SORTER_AT) - SORTER.size / 2, 0.0), axis=1).min())
+
+
 @register_task("PlaceShapeInShapeSorter-v1")
 class PlaceShapeInShapeSorter(RLBenchEnv):
     task_name = "place_shape_in_shape_sorter"
     variation_count = 5
     task_bounds = ((-0.2105, 0.2105), (-0.25, 0.27525))  # the sorter and the spawn boundary
+    feasibility_joint_margin = 0.15  # rad: near its limits the arm strays off the straight drop and the shape tilts out
 
     def load_task(self):
         self.sorter = build_shape_sorter(self.scene, "shape_sorter", [hole_footprint(n) for n in OPTIONS])
@@ -90,31 +129,48 @@ class PlaceShapeInShapeSorter(RLBenchEnv):
 
     def init_episode(self, variation, rng):
         self.sorter.set_pose(task_local(self.task_pose, (*SORTER_AT, 0.0)))
-        boundary = SpawnBoundary(centre=BOUNDARY_CENTRE, half_size=BOUNDARY_HALF)
-        for name, actor in zip(OPTIONS, self.shapes):
-            spec = SORTER_SHAPES[name]
-            xy, yaw = boundary.sample(rng, np.abs(spec.footprint).max(axis=0), min_distance=MIN_DISTANCE)
-            actor.set_pose(task_local(self.task_pose, (xy[0], xy[1], spec.height / 2), yaw))
+        for (xy, yaw), name, actor in zip(self._spawn(rng, variation), OPTIONS, self.shapes):
+            actor.set_pose(task_local(self.task_pose, (xy[0], xy[1], SORTER_SHAPES[name].height / 2), yaw))
             actor.set_linear_velocity(np.zeros(3))
             actor.set_angular_velocity(np.zeros(3))
         inside = sensor_box(self.task_pose, SORTER_AT, (SUCCESS_EDGE, SUCCESS_EDGE), 0.0, SUCCESS_HEIGHT)
         return DetectedIn(self.shapes[variation], inside)
 
+    def _spawn(self, rng, variation: int) -> list:
+        """[(xy, yaw)] of the five shapes (task frame, OPTIONS order) from a fresh boundary until
+        all fit: the target first, re-sampled where the hand over its grasp (``grasp_plan``) would
+        meet the sorter; then the others, each re-sampled where it would stand within the target's
+        open fingers."""
+        order = [variation] + [k for k in range(len(OPTIONS)) if k != variation]
+        target = OPTIONS[variation]
+        hole_yaw = HOLES[target][2]
+        for _ in range(SPAWN_TRIES):
+            boundary = SpawnBoundary(centre=BOUNDARY_CENTRE, half_size=BOUNDARY_HALF)
+            spots = {}
+            try:
+                for k in order:
+                    spec = SORTER_SHAPES[OPTIONS[k]]
+                    for _ in range(SPAWN_TRIES):
+                        xy, yaw = boundary.sample(rng, np.abs(spec.footprint).max(axis=0), min_distance=MIN_DISTANCE)
+                        if k == variation:
+                            fingers, hand = hand_points(*grasp_plan(target, xy, yaw, hole_yaw)[:2])
+                            clear = sorter_gap(np.vstack([fingers, hand])) >= HAND_CLEARANCE
+                        else:
+                            fingers, _ = hand_points(*grasp_plan(target, *spots[variation], hole_yaw)[:2])
+                            clear = (np.linalg.norm(fingers - xy, axis=1) - spec.radius).min() >= HAND_CLEARANCE
+                        if clear:
+                            spots[k] = (xy, yaw)
+                            break
+                        boundary.placed.pop()
+                    else:
+                        raise BoundaryError("no spot clear of the hand")
+            except BoundaryError:
+                continue
+            return [spots[k] for k in range(len(OPTIONS))]
+        raise BoundaryError("the five shapes do not fit their boundary")
+
     def graspable(self):
         return list(self.shapes)
-
-    def hand_gaps(self, tcp_xy, hand_yaw: float) -> tuple[float, float]:
-        """Smallest gaps (m) at the grasp of a top-down hand at world ``tcp_xy`` turned ``hand_yaw``:
-        (its fingers and 21 cm wide body to the sorter, its open fingers to the other shapes'
-        circumcircles)."""
-        closing = hand_yaw + np.pi / 2        # TOP_DOWN closes along the hand's y
-        c, s = np.cos(closing), np.sin(closing)
-        fingers, hand = (np.asarray(tcp_xy) + points @ np.array([[c, s], [-s, c]]) for points in (FINGERS, HAND))
-        local = placed(np.vstack([fingers, hand]) - self.task_pose.p[:2], (0.0, 0.0), -yaw_of(self.task_pose))
-        to_sorter = np.linalg.norm(np.maximum(np.abs(local - SORTER_AT) - SORTER.size / 2, 0.0), axis=1).min()
-        to_shapes = min((np.linalg.norm(fingers - actor.pose.sp.p[:2], axis=1) - SORTER_SHAPES[name].radius).min()
-                        for name, actor in zip(OPTIONS, self.shapes) if name != OPTIONS[self.variation])
-        return float(to_sorter), float(to_shapes)
 
     def expert(self):
         name = OPTIONS[self.variation]
@@ -122,25 +178,16 @@ class PlaceShapeInShapeSorter(RLBenchEnv):
         pose = shape.pose.sp
         hole_x, hole_y, hole_yaw = HOLES[name]
         hole = task_local(self.task_pose, (hole_x, hole_y, 0.0), hole_yaw)
-        target_yaw = nearest_equivalent(yaw_of(hole), yaw_of(pose), spec.period)  # the shape's yaw in its hole
-        turn = target_yaw - yaw_of(pose)
-        candidates = []   # (hand blocked by the sorter, fingers by a shape, strain or -gap, hand yaw, TCP xy)
-        for axis in spec.grip_axes + spec.fallback_axes:
-            if axis in spec.fallback_axes and not all(c[0] or c[1] for c in candidates):
-                break
-            centre = (pose * yaw_pose([*spec.grip_centre(axis), 0.0], 0.0)).p[:2]
-            yaw, strain = carry_wrist_yaw(yaw_of(pose) + axis - np.pi / 2, centre, hole.p[:2], turn)
-            to_sorter, to_shapes = self.hand_gaps(centre, yaw)
-            blocked = (to_sorter < HAND_CLEARANCE, to_shapes < HAND_CLEARANCE)
-            candidates.append((*blocked, -to_shapes if blocked[1] else strain, yaw, centre))
-        *_, yaw, centre = min(candidates, key=lambda c: c[:3])
+        centre, yaw, target_yaw = grasp_plan(name, pose.p[:2], yaw_of(pose), yaw_of(hole))
         grasp = yaw_pose([centre[0], centre[1], self.task_pose.p[2] + spec.height - GRIP_BELOW_TOP], yaw) * TOP_DOWN
-        yield Waypoint(raised(grasp, ABOVE), name="above_shape")
-        yield Waypoint(grasp, gripper=0.0, ignore_collisions=True, name="grasp")
+        yield Waypoint(raised(grasp, ABOVE), name="above_shape", anchor=shape.name)
+        yield Waypoint(grasp, gripper=0.0, ignore_collisions=True, linear=True, name="grasp", anchor=shape.name)
         lift_z = self.task_pose.p[2] + SORTER.top + LIFT_ABOVE_PLATE
-        yield Waypoint(raised(grasp, lift_z - grasp.p[2]), ignore_collisions=True, name="lift")
-        # The shape's frame when its bottom is DROP_DEPTH into its hole.
+        yield Waypoint(raised(grasp, lift_z - grasp.p[2]), ignore_collisions=True, linear=True, name="lift",
+                       anchor=shape.name)
+        # The shape's frame when its bottom is DROP_DEPTH into its hole; the TCP from the shape's
+        # pose in the hand (measured once held).
         drop_at = [*hole.p[:2], self.task_pose.p[2] + SORTER.top - DROP_DEPTH + spec.height / 2]
         drop = lambda: carry_held(self.agent, shape, grasp, pose, drop_at, target_yaw)  # noqa: E731
-        yield Waypoint(raised(drop(), ABOVE_HOLE), name="above_hole")
-        yield Waypoint(drop(), gripper=1.0, ignore_collisions=True, linear=True, name="drop")
+        yield Waypoint(raised(drop(), ABOVE_HOLE), linear=True, name="above_hole", anchor=self.sorter.name)
+        yield Waypoint(drop(), gripper=1.0, ignore_collisions=True, linear=True, name="drop", anchor=self.sorter.name)

@@ -146,6 +146,47 @@ def test_sorter_shapes_spawn_on_their_boundary(make_env):
         assert [_rgb(actor) for actor in base.shapes] == [SORTER_SHAPES[n].rgb for n in SHAPE_NAMES]
 
 
+def _closing_yaw(pose: sapien.Pose) -> float:
+    """Yaw (rad) of a top-down TCP's closing axis (its y) in the frame ``pose`` is expressed in."""
+    y = pose.to_transformation_matrix()[:3, 1]
+    return float(np.arctan2(y[1], y[0]))
+
+
+def _spread(angles, period: float) -> float:
+    """Largest distance (rad) of ``angles`` modulo ``period`` from the first of them."""
+    d = (np.asarray(angles) - angles[0] + period / 2) % period - period / 2
+    return float(np.abs(d).max())
+
+
+@pytest.mark.parametrize("shape", [0, 3, 4])   # the cube, the star, the moon
+def test_sorter_grasp_is_rigid_in_the_shape_and_drop_in_the_sorter(make_env, shape):
+    """No grasp flips between scenes: the grasp is one pose in the shape's frame modulo the shape's
+    symmetry (grasps its look cannot tell apart), the drop one pose in the sorter's frame."""
+    env = make_env(SORTER_ENV.task_name)
+    base = env.unwrapped
+    name = SHAPE_NAMES[shape]
+    spec = SORTER_SHAPES[name]
+    grasps, drops, turns = [], [], []
+    for seed in range(10):
+        env.reset(seed=seed, options={"variation": shape})
+        assert base.reset_feasible
+        entities = base.scene.actors
+        waypoints = {wp.name: wp for wp in base.expert()}
+        assert [wp.anchor for wp in waypoints.values()] == [name.replace(" ", "_")] * 3 + ["shape_sorter"] * 2
+        grasp, drop = waypoints["grasp"], waypoints["drop"]
+        in_shape = entities[grasp.anchor].pose.sp.inv() * grasp.pose
+        in_sorter = entities[drop.anchor].pose.sp.inv() * drop.pose
+        grasps.append((_closing_yaw(in_shape), in_shape.p))
+        drops.append((_closing_yaw(in_sorter), in_sorter.p))
+        turns.append(_closing_yaw(drop.pose) - _closing_yaw(grasp.pose))
+    assert _spread([y for y, _ in grasps], spec.period) < np.deg2rad(0.5)
+    assert np.ptp([np.linalg.norm(p[:2]) for _, p in grasps]) < 1e-4 and np.ptp([p[2] for _, p in grasps]) < 1e-4
+    assert _spread([y for y, _ in drops], 2 * np.pi) < np.deg2rad(0.5)
+    assert np.ptp([p for _, p in drops], axis=0).max() < 1e-4
+    # the symmetric grasp chosen is the one with the smallest turn to the hole
+    assert np.all(np.abs((np.asarray(turns) + np.pi) % (2 * np.pi) - np.pi) <= spec.period / 2 + 1e-6)
+
+
 # ----- insert_onto_square_peg -----------------------------------------------------------------------
 def test_peg_instructions_verbatim():
     assert PEG_ENV.variation_count == 20 and PEG_ENV.task_name == "insert_onto_square_peg"

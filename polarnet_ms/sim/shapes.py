@@ -1,7 +1,7 @@
 """Building blocks of the shape tasks (place_shape_in_shape_sorter, insert_onto_square_peg): flat
 regions with holes cut into convex pieces, the five sorter shapes and the sorter box with their
 holes, the square ring and the peg base with its pillars, and how a top-down hand carries a held
-object to a chosen place (carry poses, the wrist-centring choice of grasp yaw).
+object to a chosen place (carry poses from the object's pose in the hand).
 
 As elsewhere in :mod:`polarnet_ms.sim`, everything is built at the origin and placed by the task's
 ``init_episode``; sizes are metres, angles radians, colours RGB in [0, 1], poses SAPIEN (wxyz).
@@ -17,7 +17,7 @@ import sapien
 
 from .builders import add_box, material
 from .meshes import cached_mesh_file
-from .poses import azimuth, hand_and_object, wrist_centred_yaw, yaw_of, yaw_pose
+from .poses import azimuth, hand_and_object, yaw_of, yaw_pose
 from .waypoints import TOP_DOWN
 
 _EPS = 1e-9
@@ -239,15 +239,13 @@ def _clipped(polygon: np.ndarray, direction: np.ndarray, lo: float, hi: float) -
 @dataclass(frozen=True)
 class SorterShape:
     """A prism standing on its ``footprint``: ``period`` is its yaw symmetry; ``grip_axes`` the
-    directions (shape frame) along which the fingers may close across it, ``fallback_axes``
-    worse ones for when those are blocked."""
+    directions (shape frame) along which the fingers may close across it, the expert's first."""
     name: str
     footprint: np.ndarray
     height: float
     rgb: tuple
     period: float
     grip_axes: tuple
-    fallback_axes: tuple = ()
 
     def grip_centre(self, axis: float, pad_half_width: float = PAD_HALF_WIDTH) -> np.ndarray:
         """(x, y) in the shape frame for the TCP of fingers closing along ``axis``: on the line
@@ -271,7 +269,7 @@ def _triangle(side: float) -> np.ndarray:
 
 SORTER_SHAPES = {s.name: s for s in (
     SorterShape("cube", regular_polygon(4, 0.0209, np.pi / 4), 0.0418, (0.0, 0.85, 1.0), np.pi / 2,
-                (0.0, np.pi / 2), (np.pi / 4, 3 * np.pi / 4)),              # across faces; else edge to edge
+                (0.0, np.pi / 2)),                                          # across faces
     SorterShape("cylinder", regular_polygon(24, 0.02375), 0.0418, (1.0, 0.41, 1.0), 2 * np.pi / 24,
                 tuple(np.pi * k / 6 for k in range(6))),
     SorterShape("triangular prism", _triangle(0.046), 0.039, (1.0, 0.7, 0.7), 2 * np.pi / 3,
@@ -279,7 +277,7 @@ SORTER_SHAPES = {s.name: s for s in (
     SorterShape("star", star_polygon(0.0355, 0.0178, 0.0075), 0.035, (1.0, 0.99, 0.0), 2 * np.pi / 5,
                 tuple(np.pi / 2 + 2 * np.pi * k / 5 for k in range(5))),     # tip against opposite tip
     SorterShape("moon", crescent_polygon(0.03, 0.02, 0.011), 0.035, (0.62, 0.99, 0.6), 2 * np.pi,
-                (0.0,), (np.pi / 2,)),   # from the back into the bite; else across the horns' roots
+                (0.0,)),                 # from the back into the bite
 )}
 
 
@@ -404,10 +402,14 @@ def carry_wrist_yaw(yaw: float, grasp_xy, drop_xy, turn: float) -> tuple[float, 
     """(hand yaw, strain) for a top-down grasp at ``grasp_xy`` whose hand then turns by ``turn``
     while carrying to ``drop_xy``: of ``yaw + k*pi`` (the same grasp), the one that centres the
     wrist joint over the carry, and the larger |joint 7| (rad, estimated) at its two ends.
-    Top-down, joint 7 is about ``pi/4 - yaw + azimuth`` (see :func:`wrist_centred_yaw`), so the
-    change of azimuth between grasp and drop adds to the turn."""
+
+    A choice in the robot's frame (insert_onto_square_peg uses it; the sorter's expert does not):
+    neighbouring scenes can get grasps pi apart. Top-down, joint 7 is about
+    ``pi/4 - yaw + azimuth`` (azimuth of the TCP seen from the robot base), so the change of
+    azimuth between grasp and drop adds to the turn."""
     sweep = turn - (azimuth(drop_xy) - azimuth(grasp_xy))
-    chosen = wrist_centred_yaw(yaw, grasp_xy, sweep)
+    best = np.float64(np.pi / 4 + azimuth(grasp_xy)) - sweep / 2     # the yaw that centres the sweep
+    chosen = float(yaw + np.pi * np.round((best - yaw) / np.pi))
     joint7 = np.pi / 4 - chosen + azimuth(grasp_xy)
     strain = max(abs(np.angle(np.exp(1j * joint7))), abs(np.angle(np.exp(1j * (joint7 - sweep)))))
     return chosen, float(strain)
