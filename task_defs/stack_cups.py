@@ -16,15 +16,22 @@ pinch the rim band (one finger inside, TCP 9 mm below the rim), close; lift to 0
 height (the top of the stack plus 3.3 cm), open (ignore_collisions); after the first cup only,
 back up 10 cm (ignore_collisions).
 
+Grasp rule (the cup looks the same from every side, so the rule is in the visible layout): the
+pads pinch the band at the one of its 16 flat sectors whose hand footprint (a segment along the
+closing axis) stays farthest from cup2 and from the cups still to be moved, the hand's closing
+axis (TCP y) radial and pointing in toward the cup's axis (one finger order in every scene); the
+cup is carried without turning, so the poses over and into cup2 keep the grasp's orientation and
+follow the cup's bottom as measured in the hand. Anchors: the grasped cup for the first three
+waypoints of each cup, ``cup2`` for the rest. A placement whose waypoints the arm cannot reach
+(the wrist past its limit for the grasp the rule picks) is re-drawn at reset by the base class.
+
 Port choices: the back-up waypoint (11 waypoints; RLBench 10) lifts the open fingers out of the
 stack before the next move, which otherwise may start from fingers still touching the band and
 drag the stack over. RLBench attaches the cup at its rim 4 cm from the axis; here the pads pinch
-the band at one of its 16 flat sectors, the one whose hand footprint stays farthest from the
-other cups (RLBench's offsets are fixed), and the hand's yaw (modulo the finger swap) centres the
-wrist. The carried poses follow the cup's bottom as measured in the hand. RLBench releases the
-cup ~8 cm above cup2's bottom whatever the stack; ours releases it 1 cm above its resting height
-on the current stack top. The cups collide as real cups (rings of boxes; RLBench's physical body
-is a 6 cm disc).
+the band at one of its 16 flat sectors, chosen as above (RLBench's offsets are fixed). RLBench
+releases the cup ~8 cm above cup2's bottom whatever the stack; ours releases it 1 cm above its
+resting height on the current stack top. The cups collide as real cups (rings of boxes; RLBench's
+physical body is a 6 cm disc).
 """
 
 import numpy as np
@@ -35,7 +42,7 @@ from polarnet_ms.sim.builders import set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
 from polarnet_ms.sim.cups import CUP, build_cup
-from polarnet_ms.sim.poses import hand_and_object, raised, task_local, wrist_centred_yaw, yaw_of, yaw_pose
+from polarnet_ms.sim.poses import hand_and_object, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
@@ -118,8 +125,8 @@ class StackCups(RLBenchEnv):
                 best, best_clearance = azimuth, clearance
         point = pose.p + np.array([*(CUP.band_mid_radius * np.array([np.cos(best), np.sin(best)])),
                                    CUP.height - GRASP_BELOW_RIM])
-        yaw = wrist_centred_yaw(best - np.pi / 2, point)     # TOP_DOWN closes along the rotated world y
-        return yaw_pose(point, yaw) * TOP_DOWN
+        # The hand's closing axis (TCP y) radial, pointing in toward the cup's axis: one finger order.
+        return yaw_pose(point, best - np.pi / 2) * TOP_DOWN
 
     def _bottom_from_tcp(self, cup, grasp: sapien.Pose) -> np.ndarray:
         """World vector from the TCP to ``cup``'s bottom centre: measured while it is held, else
@@ -137,20 +144,21 @@ class StackCups(RLBenchEnv):
 
     def expert(self):
         last = self.cups[STACKING_ORDER[-1]]
+        base = self.cups["cup2"].name
         for name in STACKING_ORDER:
             cup = self.cups[name]
             grasp = self._grasp(cup)
-            yield Waypoint(raised(grasp, ABOVE), gripper=1.0, name="above_cup")
-            yield Waypoint(grasp, gripper=0.0, name="grasp_rim")
+            yield Waypoint(raised(grasp, ABOVE), gripper=1.0, name="above_cup", anchor=cup.name)
+            yield Waypoint(grasp, gripper=0.0, name="grasp_rim", anchor=cup.name)
             lift = sapien.Pose([*grasp.p[:2], self.task_pose.p[2] + CARRY_Z], grasp.q)
-            yield Waypoint(lift, ignore_collisions=True, name="lift")
+            yield Waypoint(lift, ignore_collisions=True, name="lift", anchor=cup.name)
             offset = self._bottom_from_tcp(cup, grasp)
             top = self._stack_top(cup)
             above = sapien.Pose([*(top[:2] - offset[:2]), lift.p[2]], grasp.q)
-            yield Waypoint(above, name="above_base")
+            yield Waypoint(above, name="above_base", anchor=base)
             offset = self._bottom_from_tcp(cup, grasp)
             target = self._stack_top(cup) + np.array([0.0, 0.0, CUP.nest_step + RELEASE_GAP])
             release = sapien.Pose(target - offset, grasp.q)
-            yield Waypoint(release, gripper=1.0, ignore_collisions=True, name="release")
+            yield Waypoint(release, gripper=1.0, ignore_collisions=True, name="release", anchor=base)
             if cup is not last:
-                yield Waypoint(raised(release, BACK_UP), ignore_collisions=True, name="back_up")
+                yield Waypoint(raised(release, BACK_UP), ignore_collisions=True, name="back_up", anchor=base)
