@@ -3,6 +3,7 @@ waypoints rigid in the frames of the objects they act on.
 
 Determinism, idle success and expert success of every registered task: test_envs.py, test_experts.py."""
 
+import numpy as np
 import pytest
 from conftest import assert_rigid_in_anchor_frames
 
@@ -51,3 +52,23 @@ def test_instructions_verbatim_for_every_variation(task):
 def test_turn_tap_waypoints_are_rigid_in_the_tap_frame(make_env, variation):
     """The grasp never flips by pi with the tap's yaw (it did in 22 of 40 seeds with wrist centring)."""
     assert_rigid_in_anchor_frames(make_env("turn_tap"), variation)
+
+
+@pytest.mark.parametrize("variation", [0, 1])
+def test_meat_off_grill_waypoints_are_rigid_in_the_meat_and_grill_frames(make_env, variation):
+    """Grasp in the meat's frame, release in the grill's; the meat rests level (it used to roll 5-15 deg)."""
+    env = make_env("meat_off_grill")
+    assert_rigid_in_anchor_frames(env, variation)
+    meat = env.unwrapped.meats[variation].pose.sp
+    assert meat.to_transformation_matrix()[2, 2] > np.cos(np.deg2rad(0.5))
+
+
+def test_the_meats_mesh_lies_on_a_horizontal_face():
+    import trimesh
+
+    from polarnet_ms.sim.kitchen import SPHERE_FACE_DEPTH, unit_sphere_file
+
+    mesh = trimesh.load(unit_sphere_file(), force="mesh")
+    bottom = mesh.vertices[:, 2] < mesh.vertices[:, 2].min() + 1e-6
+    assert bottom.sum() == 3 and abs(mesh.vertices[:, 2].min() + SPHERE_FACE_DEPTH) < 1e-5
+    assert abs(mesh.vertices[:, 2].max() - SPHERE_FACE_DEPTH) < 1e-5

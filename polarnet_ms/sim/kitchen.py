@@ -136,12 +136,27 @@ def build_lid(scene, name: str, segments: int = 16):
 
 
 # ----- meat_off_grill -------------------------------------------------------------------------
-def unit_sphere_file() -> str:
-    """A unit icosphere (162 vertices); scaled per axis it is the convex collision and visual mesh
-    of an ellipsoid."""
-    import trimesh
+# Two opposite faces of :func:`unit_sphere_file` are horizontal, this far below and above its centre.
+SPHERE_FACE_DEPTH = 0.98225
 
-    return cached_mesh_file("unit_icosphere_v1.obj", lambda: trimesh.creation.icosphere(subdivisions=2))
+
+def unit_sphere_file() -> str:
+    """A unit icosphere (162 vertices) turned so that two opposite faces are horizontal (at
+    ``SPHERE_FACE_DEPTH`` from the centre); scaled per axis it is the convex collision and visual mesh
+    of an ellipsoid that rests level on its bottom face (a vertex or edge down, it rolls over by 5-15
+    deg as it settles, differently from scene to scene)."""
+    import trimesh
+    from scipy.spatial.transform import Rotation
+
+    def make():
+        mesh = trimesh.creation.icosphere(subdivisions=2)
+        normal = trimesh.creation.icosahedron().face_normals[0]     # the centre of a subdivided face
+        turn, _ = Rotation.align_vectors([[0.0, 0.0, -1.0]], [normal])
+        transform = np.eye(4)
+        transform[:3, :3] = turn.as_matrix()
+        return mesh.apply_transform(transform)
+
+    return cached_mesh_file("unit_icosphere_face_down_v1.obj", make)
 
 
 def add_ellipsoid(builder, centre, half_size, rgb, density: float = 1000.0) -> None:
@@ -158,9 +173,14 @@ class MeatShape:
     bone: bool = False               # a drumstick's bone: a capsule out of the -x end
 
     @property
+    def rest_height(self) -> float:
+        """Height of the centre over the surface the meat lies on (level, on its mesh's bottom face)."""
+        return self.half_size[2] * SPHERE_FACE_DEPTH
+
+    @property
     def grasp_above_centre(self) -> float:
         """TCP height over the centre that puts the fingertips (9.5 mm past it) 4 mm above the bottom."""
-        return -self.half_size[2] + 0.004 + 0.0095
+        return -self.rest_height + 0.004 + 0.0095
 
 
 MEATS = {
@@ -177,7 +197,7 @@ def build_meat(scene, name: str):
         pose = sapien.Pose(p=[-shape.half_size[0] - 0.008, 0, 0])
         builder.add_capsule_collision(pose, 0.007, 0.016, density=1000.0)
         builder.add_capsule_visual(pose, 0.007, 0.016, material=material((0.95, 0.92, 0.85)))
-    builder.initial_pose = sapien.Pose(p=[0, 0, shape.half_size[2]])
+    builder.initial_pose = sapien.Pose(p=[0, 0, shape.rest_height])
     return builder.build(name=name)
 
 
