@@ -19,6 +19,15 @@ its handle's hole on the spoke's axis 15 cm out beyond the hang point; 6 cm out
 top bar (ignore_collisions); 1 cm lower, open (ignore_collisions); after the last mug, 8 cm
 straight up (ignore_collisions).
 
+Grasp rule, in the mug's frame (its handle makes it asymmetric): the hand's yaw is the mug's
+(``GRASP_YAW``; fingers closing along the mug's y, across the handle's plane, in one order), so the
+hand is one pose in the mug's frame at the grasp (anchor: the mug, for the first three waypoints of
+each mug) and, with the mug's pose in the hand as measured once held, one pose in the tree's frame
+at the spoke (anchor ``mug_tree``, the last four and the retreat). The hand turns by the mug's
+yaw to the hang yaw (up to pi). A placement whose waypoints the arm cannot reach within 0.15 rad
+of its joint limits is re-drawn at reset (base class): ~5 % of first placements with two mugs,
+~25 % with three, mostly a mug whose handle points the way that takes the wrist past its limit.
+
 Port choices: RLBench attaches the mug after a partial close (0.6); here the pads close around
 the body's flat faces, and every carried pose is computed from the mug's pose in the hand
 (measured while held). The descent onto the mug is a straight line (``linear``): near the robot
@@ -43,7 +52,7 @@ import sapien
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import AnyOf, ConditionSet, DetectedIn, NothingGrasped, Volume
 from polarnet_ms.sim.cups import MUG, MUG_TREE, build_mug, build_mug_tree
-from polarnet_ms.sim.poses import about_y, pose_in_hand, raised, task_local, wrist_centred_yaw, yaw_of, yaw_pose
+from polarnet_ms.sim.poses import about_y, pose_in_hand, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
@@ -59,6 +68,7 @@ RETREAT = 0.08              # straight up after the last release
 GRASP_BELOW_RIM = 0.012
 ABOVE, LIFT = 0.13, 0.20
 PRELOADED = 3                # the spoke that already carries a mug
+GRASP_YAW = (0.0, 0.0, 0.0)  # hand yaw minus the mug's at the grasp of mug k (0 or pi: across the handle's plane)
 # Where a mug hung by the expert comes to rest, in its spoke's frame (MUG_TREE.spoke_pose):
 # measured by letting mugs released at ``hang_pose`` swing out for 30 s on spokes 0 and 1.
 HANGING_IN_SPOKE = sapien.Pose([-0.025, -0.030, -0.051], [0.397, -0.624, -0.237, -0.630])
@@ -130,23 +140,23 @@ class PlaceCups(RLBenchEnv):
         return ConditionSet([NothingGrasped(self.agent, self.graspable()), *hung])
 
     def expert(self):
+        tree = self.tree.name
         for k, mug in enumerate(self.mugs[: self.count]):
             pose = mug.pose.sp
             hang = self.hang_pose(k)
-            # Fingers close across the handle's plane (along the mug's y); of the two equivalent
-            # yaws, the one that centres the wrist at the hang point.
-            turn = yaw_of(hang) - yaw_of(pose)
-            hand_at_hang = wrist_centred_yaw(yaw_of(hang), hang.p)
-            grasp = yaw_pose([*pose.p[:2], pose.p[2] + MUG.height - GRASP_BELOW_RIM], hand_at_hang - turn) * TOP_DOWN
-            yield Waypoint(raised(grasp, ABOVE), gripper=1.0, name="above_mug")
-            yield Waypoint(grasp, gripper=0.0, ignore_collisions=True, linear=True, name="grasp_mug")
-            yield Waypoint(raised(grasp, LIFT), ignore_collisions=True, name="lift")
+            # Fingers close across the handle's plane (along the mug's y), the hand turned
+            # GRASP_YAW[k] from the mug: one grasp in the mug's frame, so one pose in the tree's
+            # frame at the hang point.
+            grasp = yaw_pose([*pose.p[:2], pose.p[2] + MUG.height - GRASP_BELOW_RIM], yaw_of(pose) + GRASP_YAW[k]) * TOP_DOWN
+            yield Waypoint(raised(grasp, ABOVE), gripper=1.0, name="above_mug", anchor=mug.name)
+            yield Waypoint(grasp, gripper=0.0, ignore_collisions=True, linear=True, name="grasp_mug", anchor=mug.name)
+            yield Waypoint(raised(grasp, LIFT), ignore_collisions=True, name="lift", anchor=mug.name)
             out = (self._tree_pose() * sapien.Pose(p=MUG_TREE.spoke_direction(k))).p - self._tree_pose().p
             for name, distance, ignore in (("approach_spoke", APPROACH, False), ("closer", CLOSER, True),
                                            ("slide_on", 0.0, True)):
                 target = sapien.Pose(hang.p + distance * out, hang.q) * pose_in_hand(self.agent, mug, grasp).inv()
-                yield Waypoint(target, ignore_collisions=ignore, name=name)
+                yield Waypoint(target, ignore_collisions=ignore, name=name, anchor=tree)
             lowered = self.hang_pose(k, lowered=DROP) * pose_in_hand(self.agent, mug, grasp).inv()
-            yield Waypoint(lowered, gripper=1.0, ignore_collisions=True, name="release")
+            yield Waypoint(lowered, gripper=1.0, ignore_collisions=True, name="release", anchor=tree)
         # Not in RLBench: the last hung mug swings against the open fingers unless the hand leaves.
-        yield Waypoint(raised(lowered, RETREAT), ignore_collisions=True, name="retreat")
+        yield Waypoint(raised(lowered, RETREAT), ignore_collisions=True, name="retreat", anchor=tree)

@@ -12,6 +12,7 @@ import sapien
 
 import task_defs.place_cups as place_cups
 import task_defs.stack_cups as stack_cups
+from conftest import assert_one_mode, waypoints_in_anchor_frames
 from polarnet_ms.sim.cups import CUP, MUG, MUG_TREE
 
 # RLBench's colour list (rlbench/const.py), variation order
@@ -84,6 +85,32 @@ def test_cups_dropped_into_each_other_nest_and_count_as_stacked(make_env):
     assert not base.success_condition()
 
 
+def test_stack_cups_grasps_keep_one_finger_order_and_the_carry_its_yaw(make_env):
+    """The cup looks the same from every side: the grasp's side comes from the layout, but the hand
+    always pinches the band with its closing axis pointing in toward the cup's axis (no flip by pi
+    between scenes), and the carried cup goes over and into cup2 without turning."""
+    env = make_env(stack_cups.StackCups)
+    base = env.unwrapped
+    for seed in range(10):
+        scene = waypoints_in_anchor_frames(env, seed, seed % 20)
+        assert [name for name, _ in scene] == ["above_cup", "grasp_rim", "lift", "above_base", "release", "back_up",
+                                               "above_cup", "grasp_rim", "lift", "above_base", "release"]
+        anchors = [wp.anchor for wp in base.expert()]
+        assert anchors == ["cup1"] * 3 + ["cup2"] * 3 + ["cup3"] * 3 + ["cup2"] * 2
+        world = [wp.pose for wp in base.expert()]
+        for first in (0, 6):
+            grasp = scene[first + 1][1]                    # in the grasped cup's frame
+            radial = grasp.p[:2] / np.linalg.norm(grasp.p[:2])
+            axes = grasp.to_transformation_matrix()[:3, :3]
+            assert np.linalg.norm(grasp.p[:2]) == pytest.approx(CUP.band_mid_radius, abs=1e-4)
+            assert grasp.p[2] == pytest.approx(CUP.height - stack_cups.GRASP_BELOW_RIM, abs=1e-4)
+            assert axes[2, 2] < -0.999                     # top-down
+            assert axes[:2, 1] @ radial < -0.999           # closing axis (TCP y) pointing in, toward the axis
+            cup2_side = world[first + 3: first + 5]
+            for pose in cup2_side:                         # no turn while carried
+                assert 2 * np.degrees(np.arccos(min(1.0, abs(float(np.dot(pose.q, world[first + 1].q)))))) < 0.1
+
+
 # ----- place_cups -------------------------------------------------------------------------------
 def test_place_cups_instructions_verbatim():
     cls = place_cups.PlaceCups
@@ -125,6 +152,19 @@ def test_mug_hung_on_a_spoke_stays_and_counts(make_env):
     place(mug1, sapien.Pose(tree.p + tree.to_transformation_matrix()[:3, 0] * 0.16))
     simulate(base, 0.5)
     assert not base.success_condition()
+
+
+@pytest.mark.parametrize("variation", [0, 2])
+def test_place_cups_waypoints_are_rigid_in_the_mug_and_the_tree(make_env, variation):
+    """Each mug is gripped one way in its frame (fingers across the handle's plane, never flipped by
+    pi), so every pose at the tree is one pose in the tree's frame."""
+    env = make_env(place_cups.PlaceCups)
+    scenes = [waypoints_in_anchor_frames(env, seed, variation) for seed in range(10)]
+    assert len({len(scene) for scene in scenes}) == 1
+    anchors = [wp.anchor for wp in env.unwrapped.expert()]
+    assert anchors == sum(([f"mug{k}"] * 3 + ["mug_tree"] * 4 for k in range(variation + 1)), []) + ["mug_tree"]
+    for i in range(len(scenes[0])):
+        assert_one_mode([scene[i][1] for scene in scenes])
 
 
 def test_holding_any_stack_cups_cup_blocks_success(make_env):
