@@ -1,7 +1,7 @@
 """The FLOP-saving rewrites of the model compute the reference layers' function.
 
-- SA tail (``fused.linear_bn_max``): Linear -> BatchNorm -> max over K with the plain layers' three
-  matrix products, block by block;
+- SA per-pair layers (``fused.sa_chain``): first conv -> BN -> ReLU -> conv -> BN -> ReLU -> conv -> BN
+  -> max over K, the plain layers' matrix products block by block;
 - cross-attention to the text tokens with the query and output projections moved onto the tokens.
 The references are the plain layers (``SetAbstraction.fused = False``, ``Fusion.reassociate = False``,
 the textbook feature propagation): float64 to rounding, float32 within its tolerance, bf16 within bf16's.
@@ -106,23 +106,29 @@ def test_rewritten_model_computes_the_reference_function_float64(train, monkeypa
 
 
 def test_rewritten_model_within_float32_tolerance():
-    """The same comparison in float32 (the precision CPUs without native bf16 train in), default blocks.
-    Outputs agree to float32 rounding. Gradients pass through maxes over neighbours and BatchNorms, which
-    amplify rounding (the plain layers' own float32 gradients are ~1e-3 from float64 here), so each
-    parameter's gradient is held to its float64 value as closely as the plain layers' is (2x + 1e-4)."""
+    """The same comparison in float32 (the precision CPUs without native bf16 train in), default blocks,
+    each path against the float64 truth: the rewritten model is at least as close to it as the plain
+    layers are (2x + a float32 margin), outputs and every parameter's gradient. (Maxes over neighbours
+    and BatchNorms amplify rounding: the plain layers' float32 gradients are ~1e-3 from float64 here,
+    the rewritten model's ~1e-5.)"""
     torch.manual_seed(0)
     model = _no_dropout(build_polarnet(width=16, num_layers=2))
     _randomise_norms(model)
     ref = _reference(model)
-    args = _inputs(b=4, n=256, dtype=torch.float32)
     exact = _reference(model).double()
+    args = _inputs(b=4, n=256, dtype=torch.float32)
     model.train(), ref.train(), exact.train()
     out, expect = model(*args), ref(*args)
+    truth = exact(*[a.double() if a.is_floating_point() else a for a in args])
     for key in ("pos", "quat", "open_logit", "collision_logit", "heatmap"):
-        torch.testing.assert_close(out[key], expect[key], rtol=1e-4, atol=1e-5, msg=key)
+        scale = truth[key].abs().max().item()
+        err = (out[key].double() - truth[key]).abs().max().item() / scale
+        ref_err = (expect[key].double() - truth[key]).abs().max().item() / scale
+        assert err <= 2 * ref_err + 1e-5, (key, err, ref_err)
+        torch.testing.assert_close(out[key], expect[key], rtol=1e-3, atol=1e-4 * scale, msg=key)
     _loss(out).backward()
     _loss(expect).backward()
-    _loss(exact(*[a.double() if a.is_floating_point() else a for a in args])).backward()
+    _loss(truth).backward()
     for (name, p), q, e in zip(model.named_parameters(), ref.parameters(), exact.parameters()):
         scale = e.grad.norm().item() + 1e-12
         err, ref_err = (p.grad - e.grad).norm().item() / scale, (q.grad - e.grad).norm().item() / scale
@@ -152,38 +158,42 @@ def test_duplicate_neighbours_share_the_max_as_amax_does():
         torch.testing.assert_close(p.grad, q.grad, rtol=1e-9, atol=1e-12, msg=name)
 
 
-def test_tail_op_backward_once_only():
-    h = torch.randn(4, 8, 6, requires_grad=True)
-    lin, norm = torch.nn.Linear(6, 5, bias=False), torch.nn.BatchNorm1d(5)
-    out = fused.linear_bn_max(h, lin, norm)
+def _sa_inputs(seed=0):
+    g = torch.Generator().manual_seed(seed)
+    pos = torch.rand(4, 512, 3, generator=g) * 2 - 1
+    geo = build_geometry(pos, radius=0.3, stages=1)
+    return torch.randn(4, 512, 32, generator=g), (geo.pos[0], geo.pos[1], geo.sample[0], geo.group[0])
+
+
+def test_sa_op_backward_once_only():
+    sa = SetAbstraction(32, 64, 0.3)
+    f, args = _sa_inputs()
+    out = sa(f.requires_grad_(), *args)
     out.sum().backward(retain_graph=True)
     with pytest.raises(RuntimeError, match="twice"):
         out.sum().backward()
 
 
-def test_tail_op_in_bf16_autocast_is_as_close_to_float32_as_the_plain_layers():
+def test_sa_op_in_bf16_autocast_is_as_close_to_float32_as_the_plain_layers():
     """Under bf16 autocast (CPUs with native bf16) the products run in bf16 and the statistics in float32.
-    bf16's rounding moves some maxes to another neighbour, so the gradients move by several % whichever
-    way the tail is computed: the op is held to the plain layers' own bf16 error."""
+    bf16's rounding moves some maxes to another neighbour, so gradients move by several % whichever way
+    the block is computed: the op is held to the plain layers' own bf16 error."""
     torch.manual_seed(0)
-    h = torch.relu(torch.randn(256, 32, 64))
-    lin, norm = torch.nn.Linear(64, 128, bias=False), torch.nn.BatchNorm1d(128)
-    norm.weight.data.uniform_(-1.5, 1.5)
-    g = torch.randn(256, 128)
-
-    def plain(x):
-        return norm(lin(x).reshape(-1, 128)).reshape(256, 32, 128).amax(1)
-
+    sa = SetAbstraction(32, 64, 0.3)
+    _randomise_norms(sa)
+    f0, args = _sa_inputs()
+    g = torch.randn(4, 256, 64, generator=torch.Generator().manual_seed(1))
     res = {}
-    for name, f in (("op", lambda x: fused.linear_bn_max(x, lin, norm)), ("plain", plain)):
+    for fused_op in (True, False):
         for bf16 in (False, True):
-            x = h.clone().requires_grad_()
-            lin.zero_grad(), norm.zero_grad()
+            sa.fused = fused_op
+            sa.zero_grad()
+            f = f0.clone().requires_grad_()
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-                out = f(x)
+                out = sa(f, *args)
             (out.float() * g).sum().backward()
-            res[name, bf16] = (out.float().detach(), x.grad.float(), lin.weight.grad.clone(), norm.weight.grad.clone())
-    for a, b, c in zip(res["op", True], res["plain", True], res["plain", False]):
+            res[fused_op, bf16] = [out.float().detach(), f.grad.float()] + [p.grad.clone() for p in sa.parameters()]
+    for a, b, c in zip(res[True, True], res[False, True], res[False, False]):
         err, plain_err = ((a - c).norm() / c.norm()).item(), ((b - c).norm() / c.norm()).item()
         assert err <= 1.25 * plain_err + 0.005, (err, plain_err)
 

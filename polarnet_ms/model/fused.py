@@ -1,27 +1,29 @@
-"""The tail of a set-abstraction block, ``max over neighbours (BatchNorm_train(h @ W^T))``, as one op.
+"""A set-abstraction block's per-(centre, neighbour) layers as one op, in blocks of centres.
 
-Computed exactly as ``Linear(no bias) -> BatchNorm1d (batch statistics) -> amax over K``, with the
-matrix products of the plain layers and nothing more (3 products of the layer's size: y = h W^T
-forward, dh = dy W and dW = dy^T h backward), but with one pass over the layer's largest tensor
-(R, K, C) where the plain layers make a dozen (normalise, max, the max's mask, BatchNorm's backward).
+    h1 = W_f f_j + W_dp dp  ->  BN1, ReLU  ->  W0  ->  BN0, ReLU  ->  W1  ->  BNt  ->  max over K
 
-Why it is exact:
+(training: batch statistics). The plain layers write and re-read a (R, K, C) tensor a dozen times
+forward and twice that backward (each BatchNorm, ReLU and the max, and their backward); this op runs
+the same matrix products, the plain layers' own count (1 forward, 2 backward each), block by block,
+and writes only y0 = z1 W0^T (R*K x mid) and y' = h W1'^T (R*K x C) whole; the rest stays in a block,
+in cache. Each BatchNorm's batch statistics are one pass over the blocks (forward), its two
+per-channel sums another (backward).
+
+Why the tail is exact:
 - BatchNorm is a per-channel affine map z = gamma * (y - mean) / std + beta. Where gamma >= 0 it is
   non-decreasing, so max_k z = gamma * (max_k y - mean) / std + beta. Where gamma < 0 the max of z is
   at the min of y; flipping the sign of that channel's weight row (y' = s * y, s = sign(gamma)) turns it
   into a max again, with mean' = s * mean and the same std: max_k z = |gamma| (max_k y' - mean') / std + beta.
-- The forward pass runs in blocks of centres: each block's product y' = h W'^T is written once, and
-  its max over K and its per-channel sums (about the first block's mean, so the variance does not
-  cancel) are taken while the block is in cache.
-- The backward pass of BatchNorm needs, per channel, only sum(dz) and sum(dz * y_hat) over all rows
-  besides the sparse dz at the max:
+- Its backward needs, per channel, only sum(dz) and sum(dz * y_hat) over all rows besides the sparse dz
+  at the max:
       dy' = u + c0 + c1 * (y' - mean')    (u: nonzero only where y' equals its max over K; c0, c1 per channel)
-  formed in place in the saved y' (block by block; ties share the gradient, as amax's backward does),
-  then dh = dy' W' and dW' = dy'^T h.
+  formed in place in the saved y' (ties share the gradient, as amax's backward does), then
+  dh = dy' W1' and dW1' = dy'^T h.
+- Statistics are summed per block about the first block's mean, so the variance does not cancel.
 
-Shapes: h (R, K, C_in) with R = B * M centres and K neighbours; weight (C, C_in); output (R, C).
 Matrix products run in the autocast dtype when autocast is on (bf16 on CPU/CUDA); statistics and the
-small per-channel algebra in float32 (float64 when the inputs are).
+small per-channel algebra in float32 (float64 when the inputs are). Eval mode (running statistics)
+folds each BatchNorm into its Linear (``bn_affine``) and takes the max block by block (``linear_max``).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
-BLOCK_BYTES = 2 << 20   # one block of y' (rows x C in the compute dtype): ~the size of a core's L2 cache
+BLOCK_BYTES = 4 << 20   # one block of y' (rows x C in the compute dtype): well inside the L3 cache
 
 
 def _compute_dtype(t: torch.Tensor) -> torch.dtype:
@@ -44,87 +46,193 @@ def _block_centres(k: int, c: int, dtype: torch.dtype) -> int:
     return max(1, BLOCK_BYTES // (k * c * item))
 
 
-class _LinearBNMax(torch.autograd.Function):
-    @staticmethod
-    def forward(ctx, h, weight, gamma, beta, eps):
-        dt = _compute_dtype(h)
-        sd = torch.promote_types(dt, torch.float32)                                    # statistics dtype
-        r, k, c_in = h.shape
-        c = weight.shape[0]
-        sign = torch.where(gamma >= 0, 1.0, -1.0).to(weight.dtype)                     # (C,)
-        w_signed = weight * sign.unsqueeze(1)                                           # (C, C_in)
-        with torch.autocast(h.device.type, enabled=False):
-            hc = h.to(dt).contiguous()
-            h2 = hc.view(r * k, c_in)
-            wt = w_signed.to(dt).t()                                                    # (C_in, C)
-            y = torch.empty(r * k, c, dtype=dt, device=h.device)                       # y' = h W'^T, kept for backward
-            ymax = torch.empty(r, c, dtype=dt, device=h.device)
-            s1 = torch.zeros(c, dtype=sd, device=h.device)
-            s2 = torch.zeros(c, dtype=sd, device=h.device)
-            shift = None
-            step = _block_centres(k, c, dt)
-            for s in range(0, r, step):
-                e = min(r, s + step)
-                yb = y[s * k:e * k]
-                torch.mm(h2[s * k:e * k], wt, out=yb)
-                torch.amax(yb.view(e - s, k, c), dim=1, out=ymax[s:e])
-                # moments about the first block's mean, so that the variance does not cancel
-                d = yb.to(sd)
-                if shift is None:
-                    shift = d.mean(0)
-                d = d - shift
-                s1 += d.sum(0)
-                s2 += d.square_().sum(0)
-            n = r * k
-            mean_d = s1 / n
-            mean = shift + mean_d                                                       # (C,) mean of y'
-            var = (s2 / n - mean_d * mean_d).clamp_(min=0)                              # (C,) biased var
-            inv_std = torch.rsqrt(var + eps)
-            y_hat = (ymax.to(sd) - mean) * inv_std                                      # (R, C) y_hat' at the max
-            out = y_hat * gamma.abs().to(sd) + beta.to(sd)
-        ctx.save_for_backward(hc, y, ymax, w_signed, sign, gamma, y_hat, mean, inv_std)
-        ctx.h_dtype = h.dtype
-        ctx.done = False
-        # mean and var of y itself (un-flipped) for the running statistics
-        return out, mean * sign.to(sd), var
+class _Moments:
+    """Per-channel mean and biased variance of rows added block by block, summed about the first block's
+    mean (so that E[x^2] - E[x]^2 does not cancel), in ``sd``."""
+
+    def __init__(self, c: int, sd: torch.dtype, device):
+        self.s1 = torch.zeros(c, dtype=sd, device=device)
+        self.s2 = torch.zeros(c, dtype=sd, device=device)
+        self.sd, self.shift, self.n = sd, None, 0
+
+    def add(self, x: torch.Tensor) -> None:
+        d = x.to(self.sd)
+        if self.shift is None:
+            self.shift = d.mean(0)
+        d = d - self.shift
+        self.s1 += d.sum(0)
+        self.s2 += d.square_().sum(0)
+        self.n += x.shape[0]
+
+    def result(self) -> tuple[torch.Tensor, torch.Tensor]:
+        m = self.s1 / self.n
+        return self.shift + m, (self.s2 / self.n - m * m).clamp_(min=0)
+
+
+class _SAChain(torch.autograd.Function):
+    """A set-abstraction block's per-(centre, neighbour) chain as one op, in blocks of centres:
+        h1 = pf[g] + dp W_dp^T;  z1 = relu(BN1(h1));  h = relu(BN0(z1 W0^T));  out = max_K BNt(h W1^T)
+    with the plain layers' matrix products only (forward 1 each, backward 2 each; h1 and z1 are
+    recomputed from the per-point pf, whose gather and 3-wide product are ~1 % of the stage's work).
+    Only y0 = z1 W0^T (rows x mid) and y' = h W1'^T (rows x C) are written out; every other per-pair
+    tensor lives in one block, in cache. BatchNorms take batch statistics, so each one is a pass over
+    the blocks: its statistics first (forward), its two per-channel sums first (backward)."""
 
     @staticmethod
-    def backward(ctx, g, _g_mean, _g_var):
-        if ctx.done:   # y' was overwritten by the first backward pass
-            raise RuntimeError("linear_bn_max: backward through the same graph twice is not supported")
-        ctx.done = True
-        hc, y, ymax, w_signed, sign, gamma, y_hat, mean, inv_std = ctx.saved_tensors
-        dt = hc.dtype
+    def forward(ctx, pf, dp, gidx, k, w_dp, g1, b1, w0, g0, b0, w1, gt, bt, eps1, eps0, epst):
+        dt = _compute_dtype(pf)
         sd = torch.promote_types(dt, torch.float32)
-        r, k, c_in = hc.shape
-        n, c = r * k, y.shape[1]
-        g = g.to(sd)                                                                    # (R, C)
-        with torch.autocast(hc.device.type, enabled=False):
-            a = gamma.abs().to(sd)
-            ga = g * a                                                                  # dz at the max
-            m1, m2 = ga.sum(0) / n, (ga * y_hat).sum(0) / n                             # means of dz, dz * y_hat
-            c1 = -m2 * inv_std * inv_std                                                # (C,)
-            c0 = -m1 * inv_std                                                          # (C,)
-            u = ga * inv_std                                                            # (R, C) sparse part's values
-            c0d, c1d, meand = c0.to(dt), c1.to(dt), mean.to(dt)
-            w = w_signed.to(dt)
-            dh = torch.empty(n, c_in, dtype=dt, device=hc.device)
-            h2 = hc.view(n, c_in)
+        dev = pf.device
+        rk, mid, c = gidx.numel(), w0.shape[0], w1.shape[0]
+        r = rk // k
+        sign = torch.where(gt >= 0, 1.0, -1.0).to(w1.dtype)                            # (C,): the tail max as a max (module doc)
+        with torch.autocast(dev.type, enabled=False):
+            pf_, dp_ = pf.to(dt), dp.to(dt)
+            wdp_t, w0_t = w_dp.to(dt).t(), w0.to(dt).t()
+            w1s = w1 * sign.unsqueeze(1)
+            w1s_t = w1s.to(dt).t()
             step = _block_centres(k, c, dt)
-            for s in range(0, r, step):
-                e = min(r, s + step)
-                yb = y[s * k:e * k]                                                     # becomes dy' in place
-                yv = yb.view(e - s, k, c)
-                hit = yv == ymax[s:e].unsqueeze(1)                                      # the max (ties share it, as amax)
-                share = (u[s:e] / hit.sum(1)).to(dt).unsqueeze(1)                       # (centres, 1, C)
-                torch.addcmul(c0d, yb.sub_(meand), c1d, out=yb)                         # c1 (y' - mean) + c0
+            blocks = [(s * k, min(r, s + step) * k) for s in range(0, r, step)]
+
+            def first(a, b):                                                            # h1 rows a:b
+                return torch.index_select(pf_, 0, gidx[a:b]).addmm_(dp_[a:b], wdp_t)
+
+            mom = _Moments(mid, sd, dev)
+            for a, b in blocks:
+                mom.add(first(a, b))
+            mean1, var1 = mom.result()
+            inv1 = torch.rsqrt(var1 + eps1)
+            a1 = g1.to(sd) * inv1
+            c1 = b1.to(sd) - mean1 * a1
+            a1d, c1d = a1.to(dt), c1.to(dt)
+            y0 = torch.empty(rk, mid, dtype=dt, device=dev)
+            mom = _Moments(mid, sd, dev)
+            for a, b in blocks:
+                z1 = first(a, b)
+                torch.addcmul(c1d, z1, a1d, out=z1).relu_()
+                torch.mm(z1, w0_t, out=y0[a:b])
+                mom.add(y0[a:b])
+            mean0, var0 = mom.result()
+            inv0 = torch.rsqrt(var0 + eps0)
+            a0 = g0.to(sd) * inv0
+            c0 = b0.to(sd) - mean0 * a0
+            a0d, c0d = a0.to(dt), c0.to(dt)
+            y = torch.empty(rk, c, dtype=dt, device=dev)
+            ymax = torch.empty(r, c, dtype=dt, device=dev)
+            mom = _Moments(c, sd, dev)
+            for a, b in blocks:
+                h = torch.addcmul(c0d, y0[a:b], a0d).relu_()
+                torch.mm(h, w1s_t, out=y[a:b])
+                torch.amax(y[a:b].view(-1, k, c), dim=1, out=ymax[a // k:b // k])
+                mom.add(y[a:b])
+            meant, vart = mom.result()
+            invt = torch.rsqrt(vart + epst)
+            y_hat = (ymax.to(sd) - meant) * invt                                        # (R, C)
+            out = y_hat * gt.abs().to(sd) + bt.to(sd)
+        ctx.save_for_backward(pf_, dp_, gidx, y0, y, ymax, w_dp, w0, w1s, sign, gt, y_hat,
+                              mean1, inv1, a1, c1, mean0, inv0, a0, c0, meant, invt)
+        ctx.k, ctx.blocks, ctx.types, ctx.done = k, blocks, (pf.dtype, w_dp.dtype, w0.dtype, w1.dtype), False
+        stats = (mean1, var1, mean0, var0, meant * sign.to(sd), vart)
+        ctx.mark_non_differentiable(*stats)
+        return (out, *stats)
+
+    @staticmethod
+    def backward(ctx, g, *_):
+        if ctx.done:   # y' was overwritten by the first backward pass
+            raise RuntimeError("sa_chain: backward through the same graph twice is not supported")
+        ctx.done = True
+        (pf_, dp_, gidx, y0, y, ymax, w_dp, w0, w1s, sign, gt, y_hat,
+         mean1, inv1, a1, c1, mean0, inv0, a0, c0, meant, invt) = ctx.saved_tensors
+        k, blocks = ctx.k, ctx.blocks
+        dt, dev = y0.dtype, y0.device
+        sd = torch.promote_types(dt, torch.float32)
+        rk, mid, c = y0.shape[0], y0.shape[1], y.shape[1]
+        g = g.to(sd)
+        with torch.autocast(dev.type, enabled=False):
+            wdp_t, w0d, w1d = w_dp.to(dt).t(), w0.to(dt), w1s.to(dt)
+            a1d, c1d, a0d, c0d = a1.to(dt), c1.to(dt), a0.to(dt), c0.to(dt)
+
+            def first(a, b):
+                return torch.index_select(pf_, 0, gidx[a:b]).addmm_(dp_[a:b], wdp_t)
+
+            # the tail: dy' = u + c0t + c1t (y' - mean'), then dW1' and dh; dz0 = dh through the ReLU
+            ga = g * gt.abs().to(sd)
+            c1t = (-(ga * y_hat).sum(0) / rk * invt * invt).to(dt)
+            c0t = (-ga.sum(0) / rk * invt).to(dt)
+            u = ga * invt
+            meantd = meant.to(dt)
+            dw1 = torch.zeros(c, mid, dtype=sd, device=dev)
+            dz = torch.empty(rk, mid, dtype=dt, device=dev)
+            s0, s0x = torch.zeros(mid, dtype=sd, device=dev), torch.zeros(mid, dtype=sd, device=dev)
+            for a, b in blocks:
+                h = torch.addcmul(c0d, y0[a:b], a0d).relu_()
+                yb = y[a:b]
+                yv = yb.view(-1, k, c)
+                hit = yv == ymax[a // k:b // k].unsqueeze(1)                            # ties share, as amax
+                share = (u[a // k:b // k] / hit.sum(1)).to(dt).unsqueeze(1)
+                torch.addcmul(c0t, yb.sub_(meantd), c1t, out=yb)
                 yv.add_(hit * share)
-                torch.mm(yb, w, out=dh[s * k:e * k])
-            dw_signed = torch.mm(y.t(), h2).to(sd)                                      # (C, C_in) = dy'^T h
-            dgamma = (g * y_hat).sum(0) * sign.to(sd)
-            dbeta = g.sum(0)
-        dw = dw_signed * sign.to(sd).unsqueeze(1)
-        return dh.view(r, k, c_in).to(ctx.h_dtype), dw.to(w_signed.dtype), dgamma.to(gamma.dtype), dbeta, None
+                dw1 += torch.mm(yb.t(), h).to(sd)
+                dzb = torch.mm(yb, w1d, out=dz[a:b]).masked_fill_(h <= 0, 0)
+                xh = (y0[a:b].to(sd) - mean0) * inv0
+                d = dzb.to(sd)
+                s0 += d.sum(0)
+                s0x += (d * xh).sum(0)
+            dg0, db0 = s0x, s0
+            m1, m2 = s0 / rk, s0x / rk
+            # BN0 and W0: dy0 = a0 (dz0 - m1 - x0_hat m2); dW0 = dy0^T z1; dz1 = dy0 W0 through the ReLU
+            dw0 = torch.zeros(mid, mid, dtype=sd, device=dev)
+            s1, s1x = torch.zeros(mid, dtype=sd, device=dev), torch.zeros(mid, dtype=sd, device=dev)
+            for a, b in blocks:
+                xh = (y0[a:b].to(sd) - mean0) * inv0
+                dy0 = ((dz[a:b].to(sd) - m1 - xh * m2) * a0).to(dt)
+                h1 = first(a, b)
+                z1 = torch.addcmul(c1d, h1, a1d).relu_()
+                dw0 += torch.mm(dy0.t(), z1).to(sd)
+                dz1 = torch.mm(dy0, w0d).masked_fill_(z1 <= 0, 0)
+                dz[a:b] = dz1
+                xh1 = (h1.to(sd) - mean1) * inv1
+                d = dz1.to(sd)
+                s1 += d.sum(0)
+                s1x += (d * xh1).sum(0)
+            dg1, db1 = s1x, s1
+            m1, m2 = s1 / rk, s1x / rk
+            # BN1 and the first conv: dh1 = a1 (dz1 - m1 - x1_hat m2) -> pf rows (scatter-add), W_dp
+            dpf = torch.zeros(pf_.shape, dtype=sd, device=dev)
+            dwdp = torch.zeros(mid, 3, dtype=sd, device=dev)
+            for a, b in blocks:
+                xh1 = (first(a, b).to(sd) - mean1) * inv1
+                dh1 = (dz[a:b].to(sd) - m1 - xh1 * m2) * a1
+                dpf.index_add_(0, gidx[a:b], dh1)
+                dwdp += torch.mm(dh1.t(), dp_[a:b].to(sd))
+            dgt = (g * y_hat).sum(0) * sign.to(sd)
+            dbt = g.sum(0)
+        t_pf, t_wdp, t_w0, t_w1 = ctx.types
+        return (dpf.to(t_pf), None, None, None, dwdp.to(t_wdp), dg1, db1, dw0.to(t_w0), dg0, db0,
+                (dw1 * sign.to(sd).unsqueeze(1)).to(t_w1), dgt, dbt, None, None, None)
+
+
+def _update_running(norm: nn.BatchNorm1d, mean: torch.Tensor, var: torch.Tensor, n: int) -> None:
+    """What nn.BatchNorm1d does to its running statistics in training (biased var -> unbiased)."""
+    with torch.no_grad():
+        m = norm.momentum
+        norm.running_mean.mul_(1 - m).add_(mean.to(norm.running_mean.dtype), alpha=m)
+        norm.running_var.mul_(1 - m).add_(var.to(norm.running_var.dtype) * (n / max(n - 1, 1)), alpha=m)
+        norm.num_batches_tracked.add_(1)
+
+
+def sa_chain(pf: torch.Tensor, dp: torch.Tensor, gidx: torch.Tensor, k: int, first_dp: nn.Linear,
+             first_norm: nn.BatchNorm1d, mlp0, mlp1) -> torch.Tensor:
+    """Training-mode SA chain: pf (P, mid) per-point W_f f, dp (R*K, 3) relative positions / r, gidx (R*K,)
+    rows of pf (centre-major, K per centre); mlp0 / mlp1 LinearBN modules -> (R, C) max over K."""
+    out, m1, v1, m0, v0, mt, vt = _SAChain.apply(
+        pf, dp, gidx, k, first_dp.weight, first_norm.weight, first_norm.bias, mlp0.linear.weight, mlp0.norm.weight,
+        mlp0.norm.bias, mlp1.linear.weight, mlp1.norm.weight, mlp1.norm.bias, first_norm.eps, mlp0.norm.eps,
+        mlp1.norm.eps)
+    n = gidx.numel()
+    for norm, mean, var in ((first_norm, m1, v1), (mlp0.norm, m0, v0), (mlp1.norm, mt, vt)):
+        _update_running(norm, mean, var, n)
+    return out
 
 
 def bn_affine(norm: nn.BatchNorm1d) -> tuple[torch.Tensor, torch.Tensor]:
@@ -149,19 +257,3 @@ def linear_max(h: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None 
             e = min(r, s + step)
             torch.amax(torch.mm(h2[s * k:e * k], wt).view(e - s, k, -1), dim=1, out=out[s:e])
         return out if bias is None else out + bias.to(dt)
-
-
-def linear_bn_max(h: torch.Tensor, linear: nn.Linear, norm: nn.BatchNorm1d) -> torch.Tensor:
-    """h (R, K, C_in) -> (R, C): amax over K of BatchNorm(linear(h)), batch statistics in training
-    (running statistics updated as nn.BatchNorm1d does), folded running statistics in eval."""
-    if not norm.training:
-        scale, shift = bn_affine(norm)
-        return linear_max(h, linear.weight * scale.unsqueeze(1), shift)
-    out, mean, var = _LinearBNMax.apply(h, linear.weight, norm.weight, norm.bias, norm.eps)
-    with torch.no_grad():
-        n = h.shape[0] * h.shape[1]
-        m = norm.momentum
-        norm.running_mean.mul_(1 - m).add_(mean.detach(), alpha=m)
-        norm.running_var.mul_(1 - m).add_(var.detach() * (n / max(n - 1, 1)), alpha=m)
-        norm.num_batches_tracked.add_(1)
-    return out

@@ -14,7 +14,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .fused import bn_affine, linear_bn_max
+from .fused import bn_affine, linear_max, sa_chain
 from .geometry import Geometry
 
 
@@ -53,8 +53,10 @@ class SetAbstraction(nn.Module):
     W_dp stays per pair: moving it too (W_dp p_j / r - W_dp c / r) would save 0.2 % of a step's FLOPs
     but subtract two products of up to |p| / r = 20 (first stage), so that h carries 10-20x float32's
     rounding of the per-pair form (measured: the model's gradients 2 % from float64 instead of 0.1 %).
-    The last conv, its BatchNorm and the max run as one op (``fused.linear_bn_max``); ``fused = False``
-    runs them as three (the reference the tests and the benchmark compare with)."""
+    In training the per-pair layers run as one op (``fused.sa_chain``: the same matrix products, block
+    by block, the per-pair tensors kept in cache); in eval each BatchNorm is folded into its Linear and
+    the max taken block by block. ``fused = False`` runs the plain layers (the tail as Linear ->
+    BatchNorm -> max): the reference the tests and the benchmark compare with."""
 
     fused = True
 
@@ -71,6 +73,14 @@ class SetAbstraction(nn.Module):
     def forward(self, f, pos, new_pos, sample, group):
         # f (B, N, C_in), pos (B, N, 3), new_pos (B, M, 3), sample (B, M), group (B, M, K) -> (B, M, C_out)
         dp = (gather_points(pos, group) - new_pos.unsqueeze(2)) / self.radius  # (B, M, K, 3)
+        b, m, k = group.shape
+        norms = (self.first_norm, self.mlp[0].norm, self.mlp[1].norm)
+        if self.fused and self.training and all(n.training for n in norms):
+            pf = self.first_f(f)                                            # (B, N, mid)
+            rows = (group + (torch.arange(b, device=group.device) * f.shape[1]).view(b, 1, 1)).reshape(-1)
+            x = sa_chain(pf.reshape(-1, pf.shape[-1]), dp.reshape(-1, 3), rows, k, self.first_dp, self.first_norm,
+                         self.mlp[0], self.mlp[1]).reshape(b, m, -1)
+            return torch.relu_(x + self.identity(gather_points(f, sample)))
         if self.training:
             h = gather_points(self.first_f(f), group) + self.first_dp(dp)   # (B, M, K, mid)
             h = self.first_norm(h.reshape(-1, h.shape[-1])).reshape(h.shape)
@@ -79,9 +89,10 @@ class SetAbstraction(nn.Module):
             h = gather_points(F.linear(f, self.first_f.weight * scale.unsqueeze(1), shift), group) \
                 + F.linear(dp, self.first_dp.weight * scale.unsqueeze(1))
         h = self.mlp[0](torch.relu(h))                                      # (B, M, K, mid)
-        b, m, k, mid = h.shape
-        if self.fused:
-            x = linear_bn_max(h.reshape(b * m, k, mid), self.mlp[1].linear, self.mlp[1].norm).reshape(b, m, -1)
+        if self.fused and not self.mlp[1].norm.training:                   # eval: BatchNorm folded in
+            scale, shift = bn_affine(self.mlp[1].norm)
+            x = linear_max(h.reshape(b * m, k, -1), self.mlp[1].linear.weight * scale.unsqueeze(1), shift)
+            x = x.reshape(b, m, -1)
         else:
             x = self.mlp[1](h).amax(dim=2)                                  # (B, M, C_out) max over K
         return torch.relu_(x + self.identity(gather_points(f, sample)))
