@@ -5,7 +5,7 @@
 
 A ``--datasets`` entry is a dataset directory (``DIR/<task>`` as demo_gen writes it; its point-cloud
 cache is built on first use) or a ready cache directory (one holding meta.json). ``--val-datasets``
-(or ``--val-fraction`` of the training episodes, held out) are evaluated every ``--val-every`` steps:
+(or ``--val-fraction`` of each dataset's episodes, held out) are evaluated every ``--val-every`` steps:
 position error (cm), rotation error (degrees) and open-state accuracy of the next-keystep prediction,
 in TensorBoard (``OUT/tb``) and ``OUT/val.jsonl``. Checkpoints: ``OUT/last.pt`` and ``OUT/step_<N>.pt``
 every ``--save-every`` steps.
@@ -18,7 +18,9 @@ One batch = ``batch_episodes`` episodes; each contributes a random contiguous wi
 ``max_window`` keysteps (the last keystep, the "stop observation", has no target and is dropped);
 all keysteps are flattened into one batch. The episodes and every random choice of step s come from
 ``numpy.random.default_rng([seed, s])``: one global batch of ``batch_episodes x world size`` episodes
-per step, split between the ranks, so a resumed run sees the same data as an unbroken one.
+per step, split between the ranks, so a resumed run sees the same data as an unbroken one. ``--resume``
+takes the run's config from its checkpoint (``python -m polarnet_ms.train --out OUT --resume``); a flag
+that contradicts it is an error.
 
 ``--preset cpu2h`` is the CPU recipe of docs/RESULTS.md (a short schedule: 1,800 steps, 100 warm-up
 steps, checkpoints and validation every 100); flags given explicitly override it.
@@ -41,7 +43,8 @@ import torch.nn.functional as F
 from . import jsonlog
 from .clock import RunningClock
 from .checkpoint import CHECKPOINT_SCHEMA, CheckpointError, atomic_save, load_checkpoint
-from .data.cache import CacheError, build_cache, cache_dir_for, load_episode, read_meta, text_cache
+from .checkpoint import model_config as checkpoint_model_config
+from .data.cache import CacheError, build_cache, cache_dir_for, load_episode, read_meta, read_text_table, text_cache
 from .data.dataset import DatasetError, DemoDataset
 from .data.pointcloud import PointCloudConfig, sample_points
 from .model.geometry import build_geometry
@@ -92,7 +95,7 @@ class TrainConfig:
     seed: int = 2023
     # validation
     val_datasets: list[str] = field(default_factory=list)  # held-out dataset or cache directories
-    val_fraction: float = 0.0     # or hold out this fraction of the training episodes (the last ones)
+    val_fraction: float = 0.0     # or hold out this fraction of each dataset's episodes (its last ones)
     val_every: int = 0            # steps between validations (0 = at every checkpoint)
     # running
     device: str = "auto"          # auto | cpu | cuda
@@ -339,6 +342,21 @@ def _episodes(caches: list[tuple[Path, dict]]) -> list[tuple[Path, int]]:
     return [(cache, i) for cache, meta in caches for i in range(meta["num_episodes"])]
 
 
+def hold_out(caches: list[tuple[Path, dict]], fraction: float) -> tuple[list[tuple[Path, int]], list[tuple[Path, int]]]:
+    """-> (training episodes, held-out episodes): the last ``fraction`` of each dataset's episodes (at least
+    one each) held out, so that every task is validated; TrainError when a dataset would keep none."""
+    train_eps, held_eps = [], []
+    for cache, meta in caches:
+        eps = _episodes([(cache, meta)])
+        held = max(1, int(round(len(eps) * fraction)))
+        if held >= len(eps):
+            raise TrainError(f"--val-fraction {fraction} leaves no training episodes of {cache} ({len(eps)} "
+                             f"episodes); give a smaller fraction or --val-datasets")
+        train_eps += eps[:-held]
+        held_eps += eps[-held:]
+    return train_eps, held_eps
+
+
 def _load_data(cfg: TrainConfig, build: bool):
     """-> (training caches, validation caches, {instruction: (L, D) token features}); ``build=False``
     only reads what another process built."""
@@ -352,7 +370,7 @@ def _load_data(cfg: TrainConfig, build: bool):
                               for s in load_episode(cache, i)["info"]["instructions"]})
             text.update(text_cache(cache, encoder, strings))
         else:
-            text.update(torch.load(Path(cache) / f"text-{cfg.text_encoder}.pt"))
+            text.update(read_text_table(Path(cache) / f"text-{cfg.text_encoder}.pt"))
     return caches, val_caches, text
 
 
@@ -369,24 +387,93 @@ def init_weights(model: PolarNet, ck: dict, path: str, model_config: dict, text_
     model.load_state_dict({k: v.float() for k, v in ck["model"].items()})
 
 
-def train(cfg: TrainConfig) -> dict:
-    """Train; returns {"checkpoint": path of last.pt, ...}."""
+# Fields a resumed run may take from the command line: where and how fast it runs, where it stops, what it
+# logs. Everything else (data, model, schedule, seed, validation) is the run's own, from its checkpoint.
+RESUME_MAY_CHANGE = ("out", "resume", "stop_after", "device", "precision", "num_workers", "precompute_geometry",
+                     "cache_root", "log_every")
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _same(name: str, a, b) -> bool:
+    if name in ("datasets", "val_datasets", "init"):   # paths: the same directory however it is spelled
+        a, b = ([a], [b]) if name == "init" else (a, b)
+        return len(a) == len(b) and all(Path(x).resolve() == Path(y).resolve() for x, y in zip(a, b))
+    return a == b
+
+
+def resumed_config(cfg: TrainConfig, ck: dict, path: Path, given: set[str] | None = None) -> TrainConfig:
+    """The config of the run checkpoint ``ck`` (read from ``path``) belongs to, with the fields of
+    RESUME_MAY_CHANGE taken from ``cfg``; TrainError when a field in ``given`` (the flags set on the command
+    line; None: the fields of ``cfg`` that differ from the defaults) contradicts the run."""
+    defaults = TrainConfig()
+    names = [f.name for f in fields(TrainConfig)]
+    saved = dict(ck["train_config"])
+    unknown = sorted(set(saved) - set(names))
+    if unknown:
+        raise TrainError(f"{path} was written by another version of this code (its train_config has "
+                         f"{', '.join(unknown)}); resume it with that version")
+    model = asdict(checkpoint_model_config(ck["model_config"]))
+    for name in names:   # older checkpoints lack newer fields: the value the model shows, else the default
+        saved.setdefault(name, model.get(name, getattr(defaults, name)))
+    if given is None:
+        given = {n for n in names if getattr(cfg, n) != getattr(defaults, n)}
+    clash = [f"{_flag(n)} {_show(getattr(cfg, n))} (the run: {_show(saved[n])})" for n in names
+             if n in given and n not in RESUME_MAY_CHANGE and not _same(n, getattr(cfg, n), saved[n])]
+    if clash:
+        one = len(clash) == 1
+        raise TrainError(f"--resume continues the run in {path.parent} as it was started, and "
+                         f"{', '.join(clash)} {'contradicts' if one else 'contradict'} it: leave "
+                         f"{'it' if one else 'them'} out (only "
+                         f"{', '.join(_flag(n) for n in RESUME_MAY_CHANGE if n not in ('out', 'resume'))} may change), "
+                         f"or start a new run in another --out")
+    return TrainConfig(**{**saved, **{n: getattr(cfg, n) for n in RESUME_MAY_CHANGE}})
+
+
+def _show(value) -> str:
+    return " ".join(map(str, value)) if isinstance(value, list) else ("''" if value == "" else str(value))
+
+
+def check_init(cfg: TrainConfig, ck: dict, path: str) -> None:
+    """TrainError, before any cache is built, unless ``--init`` checkpoint ``ck`` is a model of this run's
+    width, depth, point features and text encoder."""
+    mc = ck["model_config"]
+    clash = [f"{_flag(k)} {mc[k]}" for k in ("width", "num_layers") if mc[k] != getattr(cfg, k)]
+    if mc["in_channels"] != cfg.pointcloud().in_channels:
+        clash.append(f"its point features ({mc['in_channels']} channels, this run {cfg.pointcloud().in_channels}: "
+                     f"--use-rgb/--use-normal/--use-height)")
+    if ck["text_encoder"]["name"] != cfg.text_encoder:
+        clash.append(f"--text-encoder {ck['text_encoder']['name']}")
+    if clash:
+        raise TrainError(f"--init {path} is a model of another shape than this run's: pass {', '.join(clash)}, "
+                         f"or another --init")
+
+
+def train(cfg: TrainConfig, given: set[str] | None = None) -> dict:
+    """Train; returns {"checkpoint": path of last.pt, ...}. ``given``: the fields set on the command line
+    (None: those that differ from TrainConfig's defaults); with ``cfg.resume`` the run's own config is
+    used and a given field that contradicts it is a TrainError (:func:`resumed_config`)."""
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
+
+    # checkpoints are read (tensors and plain data only) before anything is written or built
+    out = Path(cfg.out)
+    ckpt_path = out / "last.pt"
+    resumed = load_checkpoint(ckpt_path, training=True) if cfg.resume else None
+    if resumed is not None:
+        cfg = resumed_config(cfg, resumed, ckpt_path, given)
+    init = load_checkpoint(cfg.init) if cfg.init and resumed is None else None
+    if init is not None:
+        check_init(cfg, init, cfg.init)
 
     device = torch.device("cuda" if cfg.device == "auto" and torch.cuda.is_available() else
                           ("cpu" if cfg.device == "auto" else cfg.device))
     world, rank, device = _distributed(device)
     bf16 = use_bf16(cfg.precision, device)
     torch.manual_seed(cfg.seed + rank)
-
-    out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    ckpt_path = out / "last.pt"
-    resumed = load_checkpoint(ckpt_path) if cfg.resume else None
-    init = load_checkpoint(cfg.init) if cfg.init and resumed is None else None  # read before any cache is built
-    if cfg.resume and resumed["model_config"]["width"] != cfg.width:
-        raise TrainError(f"checkpoint {ckpt_path} has width {resumed['model_config']['width']}, config {cfg.width}")
 
     # rank 0 builds the point-cloud and text caches; the other ranks wait, then read them
     if not cfg.datasets:
@@ -398,10 +485,8 @@ def train(cfg: TrainConfig) -> dict:
         caches, val_caches, text = _load_data(cfg, build=False)
     episodes, val_episodes = _episodes(caches), _episodes(val_caches)
     if cfg.val_fraction > 0:
-        held = max(1, int(round(len(episodes) * cfg.val_fraction)))
-        if held >= len(episodes):
-            raise TrainError(f"--val-fraction {cfg.val_fraction} leaves no training episodes")
-        episodes, val_episodes = episodes[:-held], val_episodes + episodes[-held:]
+        episodes, held = hold_out(caches, cfg.val_fraction)
+        val_episodes = val_episodes + held
 
     model_cfg = PolarNetConfig(in_channels=cfg.pointcloud().in_channels, width=cfg.width,
                                num_layers=cfg.num_layers, text_dim=next(iter(text.values())).shape[1])
@@ -411,7 +496,7 @@ def train(cfg: TrainConfig) -> dict:
     if init is not None:
         init_weights(model, init, cfg.init, asdict(model_cfg), cfg.text_encoder)
     if resumed is not None:
-        if resumed["model_config"] != asdict(model_cfg):
+        if asdict(checkpoint_model_config(resumed["model_config"])) != asdict(model_cfg):
             raise TrainError(f"checkpoint {ckpt_path} was trained with another model config")
         model.load_state_dict(resumed["model"])
         optimizer.load_state_dict(resumed["optimizer"])
@@ -493,29 +578,40 @@ def train(cfg: TrainConfig) -> dict:
 
 
 def parse_args(argv: list[str] | None) -> TrainConfig:
+    return parse_command(argv)[0]
+
+
+def parse_command(argv: list[str] | None) -> tuple[TrainConfig, set[str]]:
+    """-> (config, the fields given on the command line). A preset's values apply to the fields not given;
+    argparse decides what was given (``--num-step 5``, an abbreviation, and ``--num-steps=5`` count)."""
+    args = vars(_parser(defaults=True).parse_args(argv))
+    given = set(vars(_parser(defaults=False).parse_args(argv)))
+    if args["preset"]:
+        for k, v in PRESETS[args["preset"]].items():
+            if k not in given:
+                args[k] = v
+    return TrainConfig(**args), given
+
+
+def _parser(defaults: bool) -> argparse.ArgumentParser:
+    """The command line; ``defaults=False``: no defaults, so parse_args holds only the flags given."""
     p = argparse.ArgumentParser(prog="python -m polarnet_ms.train", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     for f in fields(TrainConfig):
-        default = f.default_factory() if callable(f.default_factory) else f.default
+        value = f.default_factory() if callable(f.default_factory) else f.default
         flag = "--" + f.name.replace("_", "-")
-        kw = dict(help=FLAG_HELP.get(f.name, " "))
-        if isinstance(default, bool):
-            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, **kw)
-        elif isinstance(default, list):
-            p.add_argument(flag, nargs="+", default=default, **kw)
+        kw = dict(help=FLAG_HELP.get(f.name, " "), default=value if defaults else argparse.SUPPRESS)
+        if isinstance(value, bool):
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, **kw)
+        elif isinstance(value, list):
+            p.add_argument(flag, nargs="+", **kw)
         elif f.name == "precision":
-            p.add_argument(flag, choices=PRECISIONS, default=default, **kw)
+            p.add_argument(flag, choices=PRECISIONS, **kw)
         elif f.name == "preset":
-            p.add_argument(flag, choices=["", *PRESETS], default=default, **kw)
+            p.add_argument(flag, choices=["", *PRESETS], **kw)
         else:
-            p.add_argument(flag, type=type(default), default=default, **kw)
-    args = vars(p.parse_args(argv))
-    if args["preset"]:  # the preset's values, except where the flag was given
-        given = {a.split("=")[0] for a in (argv if argv is not None else sys.argv[1:]) if a.startswith("--")}
-        for k, v in PRESETS[args["preset"]].items():
-            if "--" + k.replace("_", "-") not in given:
-                args[k] = v
-    return TrainConfig(**args)
+            p.add_argument(flag, type=type(value), **kw)
+    return p
 
 
 FLAG_HELP = {
@@ -534,7 +630,7 @@ FLAG_HELP = {
     "warmup_steps": "linear warm-up steps", "weight_decay": "AdamW weight decay (not on biases)",
     "grad_clip": "gradient-norm clip", "seed": "seed of the data order and of the initialisation",
     "val_datasets": "held-out dataset or cache directories, validated every --val-every steps",
-    "val_fraction": "hold out this fraction of the training episodes for validation instead",
+    "val_fraction": "hold out this fraction of each dataset's episodes (its last ones) for validation instead",
     "val_every": "steps between validations (0 = at every checkpoint)",
     "device": "auto | cpu | cuda", "precision": "auto = bf16 autocast on CUDA and on CPUs with native bf16",
     "num_workers": "data-loader worker processes", "precompute_geometry": "sampling/grouping indices in the loader",
@@ -542,8 +638,10 @@ FLAG_HELP = {
     "stop_after": "end this run after this step (checkpoint saved; the schedule is still num-steps long; "
                   "--resume goes on); 0 = at num-steps",
     "init": "start from this checkpoint's weights (a run's or an exported one; same model config); "
-            "the optimizer, schedule and step start afresh; ignored with --resume",
-    "resume": "continue from OUT/last.pt", "preset": "named recipe: " + "; ".join(f"{k} = {v}" for k, v in PRESETS.items()),
+            "the optimizer, schedule and step start afresh; a resumed run keeps its own",
+    "resume": "continue the run in OUT from OUT/last.pt with its own data, model and schedule (leave those flags "
+              "out; one that contradicts the run is an error); only " + ", ".join(
+                  _flag(n) for n in RESUME_MAY_CHANGE if n not in ("out", "resume")) + " may change", "preset": "named recipe: " + "; ".join(f"{k} = {v}" for k, v in PRESETS.items()),
 }
 
 
@@ -562,8 +660,8 @@ def print_line(text: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     from polarnet_ms.cli import run_command
 
-    cfg = parse_args(argv)
-    return run_command(lambda: print_line(json.dumps(train(cfg))), (TrainError, CacheError, DatasetError, CheckpointError),
+    cfg, given = parse_command(argv)
+    return run_command(lambda: print_line(json.dumps(train(cfg, given))), (TrainError, CacheError, DatasetError, CheckpointError),
                        "the last checkpoint is kept; add --resume to go on from it")
 
 

@@ -34,15 +34,15 @@ def test_torchrun_two_ranks_stay_in_sync_and_resume(small_dataset, tmp_path):
     out = tmp_path / "ddp"
     common = ["--datasets", small_dataset / "open_drawer", "--out", out, *TINY, "--save-every", "2",
               "--warmup-steps", "1", "--cache-root", tmp_path / "cache"]
-    first = torchrun(*common, "--num-steps", "2")
+    first = torchrun(*common, "--num-steps", "3", "--stop-after", "2")
     assert sorted(r["rank"] for r in first) == [0, 1], first
     assert all(r["world_size"] == 2 and r["ranks_in_sync"] for r in first), first
-    ck = torch.load(out / "last.pt", weights_only=False)
+    ck = torch.load(out / "last.pt", weights_only=True)
     assert ck["step"] == 2 and (out / "step_2.pt").exists()
-    resumed = torchrun(*common, "--num-steps", "3", "--resume")
+    resumed = torchrun(*common, "--resume")    # the run's own command line: its 3-step schedule
     assert sorted(r["rank"] for r in resumed) == [0, 1], resumed
     assert all(r["step"] == 3 and r["ranks_in_sync"] for r in resumed), resumed
-    after = torch.load(out / "last.pt", weights_only=False)
+    after = torch.load(out / "last.pt", weights_only=True)
     assert after["step"] == 3
     changed = [k for k, v in after["model"].items() if v.is_floating_point() and not torch.equal(v, ck["model"][k])]
     assert changed                              # the resumed step trained

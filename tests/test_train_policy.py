@@ -86,7 +86,7 @@ def test_checkpoint_round_trip_and_action_format(overfit, data):
     np.testing.assert_array_equal(out_a, out_b)
     assert out_a.shape == (8,) and out_a[7] in (0.0, 1.0)
     assert np.linalg.norm(out_a[3:7]) == pytest.approx(1.0, abs=1e-6)
-    ck = torch.load(overfit, weights_only=False)
+    ck = torch.load(overfit, weights_only=True)
     assert ck["step"] == 600 and ck["schema"] == train.CHECKPOINT_SCHEMA and ck["versions"]["torch"]
     assert ck["model_config"]["text_dim"] == 384 and ck["tasks"] == ["open_drawer"]
 
@@ -95,16 +95,75 @@ def test_resume_continues_from_checkpoint(data, tmp_path, capsys):
     _, _, cache = data
     args = ["--datasets", str(cache), *TINY, "--num-steps", "4", "--warmup-steps", "2", "--save-every", "2"]
     assert train.main([*args, "--out", str(tmp_path / "a")]) == 0
-    full = torch.load(tmp_path / "a" / "last.pt", weights_only=False)
+    full = torch.load(tmp_path / "a" / "last.pt", weights_only=True)
     assert train.main([*args, "--out", str(tmp_path / "b"), "--stop-after", "3"]) == 0  # the same schedule, cut
-    assert torch.load(tmp_path / "b" / "last.pt", weights_only=False)["step"] == 3
+    assert torch.load(tmp_path / "b" / "last.pt", weights_only=True)["step"] == 3
     assert train.main([*args, "--out", str(tmp_path / "b"), "--resume"]) == 0
-    resumed = torch.load(tmp_path / "b" / "last.pt", weights_only=False)
+    resumed = torch.load(tmp_path / "b" / "last.pt", weights_only=True)
     assert resumed["step"] == 4
     for k, v in full["model"].items():
         torch.testing.assert_close(resumed["model"][k], v, rtol=1e-4, atol=1e-5)
     assert train.main([*args, "--out", str(tmp_path / "b"), "--resume", "--stop-after", "2"]) == 2
     assert "already at step 4" in capsys.readouterr().err
+
+
+def test_resume_takes_the_schedule_and_data_from_the_checkpoint(data, tmp_path, capsys):
+    """--resume continues the run it resumes: the README's "go on" (only --out, --resume, --stop-after)
+    keeps the run's 4-step schedule and its data; a flag that contradicts the run is one error line, and
+    the checkpoint stays as it was."""
+    _, _, cache = data
+    out = tmp_path / "run"
+    assert train.main(["--datasets", str(cache), "--out", str(out), *TINY, "--num-steps", "4", "--warmup-steps", "1",
+                       "--save-every", "100", "--num-workers", "0", "--stop-after", "1"]) == 0
+    assert train.main(["--out", str(out), "--resume", "--stop-after", "2"]) == 0
+    ck = torch.load(out / "last.pt", weights_only=True)
+    assert ck["step"] == 2 and ck["train_config"]["num_steps"] == 4 and ck["train_config"]["datasets"] == [str(cache)]
+    assert ck["model_config"]["width"] == 16 and ck["train_config"]["stop_after"] == 2
+    schedule = train.TrainConfig(num_steps=4, warmup_steps=1)
+    assert ck["optimizer"]["param_groups"][0]["lr"] == pytest.approx(5e-4 * train.lr_factor(2, schedule))
+    capsys.readouterr()
+    for flags, said in ((["--num-steps", "100000"], "--num-steps 100000 (the run: 4) contradicts it"),
+                        (["--preset", "cpu2h"], "--preset cpu2h (the run: '') contradicts it"),
+                        (["--datasets", str(tmp_path)], "--datasets"), (["--lr", "1e-3"], "--lr 0.001")):
+        assert train.main(["--out", str(out), "--resume", *flags]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("error: --resume continues the run") and said in err and "\n" not in err, err
+    assert torch.load(out / "last.pt", weights_only=True)["step"] == 2
+    again = ["--datasets", str(cache), *TINY, "--num-steps", "4", "--warmup-steps", "1", "--num-workers", "0"]
+    flags, given = train.parse_command(["--out", str(out), "--resume", *again])
+    cfg = train.resumed_config(flags, ck, out / "last.pt", given)
+    assert cfg.num_steps == 4 and cfg.save_every == 100   # the run's whole command line, repeated, is no clash
+
+
+def test_presets_yield_to_flags_however_they_are_spelled():
+    """A flag given with the preset wins, whether spelt out, with '=', or abbreviated as argparse allows."""
+    assert train.parse_args(["--preset", "cpu2h"]).num_steps == 1800
+    for flags in (["--num-steps", "500"], ["--num-steps=500"], ["--num-step", "500"], ["--num-s=500"]):
+        cfg = train.parse_args(["--preset", "cpu2h", *flags])
+        assert cfg.num_steps == 500 and cfg.warmup_steps == 100 and cfg.save_every == 100, flags
+    assert train.parse_args(["--prese", "cpu4h", "--save-ev", "7"]).save_every == 7
+    assert train.parse_command(["--preset", "cpu2h", "--warm", "5"])[1] == {"preset", "warmup_steps"}
+
+
+def test_val_fraction_holds_out_from_every_dataset(data, small_dataset, tmp_path):
+    """--val-fraction with two datasets: the last episodes of each are held out (at least one each), so
+    both tasks are validated; a dataset that would keep no training episode is an error."""
+    import json
+    from pathlib import Path
+
+    _, _, cache = data
+    ds = DemoDataset(small_dataset / "push_buttons")
+    other = build_cache([ds[0], ds[1]], "push_buttons", tmp_path / "push_buttons", PointCloudConfig(npoints=512))
+    out = tmp_path / "run"
+    assert train.main(["--datasets", str(cache), str(other), "--val-fraction", "0.5", "--out", str(out), *TINY,
+                       "--num-steps", "1", "--warmup-steps", "1", "--num-workers", "0"]) == 0
+    row = json.loads((out / "val.jsonl").read_text().splitlines()[0])
+    assert set(row["per_task"]) == {"open_drawer", "push_buttons"}
+    a, b = Path("a"), Path("b")
+    kept, held = train.hold_out([(a, {"num_episodes": 10}), (b, {"num_episodes": 3})], 0.2)
+    assert held == [(a, 8), (a, 9), (b, 2)] and len(kept) == 10
+    with pytest.raises(train.TrainError, match="no training episodes of b"):
+        train.hold_out([(a, {"num_episodes": 10}), (b, {"num_episodes": 1})], 0.2)
 
 
 def test_bad_inputs_give_one_line_errors(data, tmp_path, capsys):
@@ -147,7 +206,7 @@ def test_export_keeps_the_policy_in_half_the_bytes(overfit, data, tmp_path):
 
     _, eps, _ = data
     info = export.export(overfit, tmp_path / "shipped.pt")
-    ck = torch.load(tmp_path / "shipped.pt", weights_only=False)
+    ck = torch.load(tmp_path / "shipped.pt", weights_only=True)
     assert ck["weights_only"] and "optimizer" not in ck and ck["step"] == 600
     assert all(v.dtype == torch.float16 for v in ck["model"].values() if v.is_floating_point())
     assert info["bytes"] < 0.6 * overfit.stat().st_size / 3           # Adam's two moments and fp32 gone
@@ -189,21 +248,22 @@ def test_init_starts_from_an_exported_checkpoint(overfit, data, tmp_path, capsys
 
     _, _, cache = data
     export.export(overfit, tmp_path / "shipped.pt")
-    shipped = torch.load(tmp_path / "shipped.pt", weights_only=False)["model"]
+    shipped = torch.load(tmp_path / "shipped.pt", weights_only=True)["model"]
     args = ["--datasets", str(cache), "--num-steps", "1", "--warmup-steps", "10", "--save-every", "1"]
     assert train.main([*args, *TINY, "--out", str(tmp_path / "warm"), "--init", str(tmp_path / "shipped.pt")]) == 0
     assert train.main([*args, *TINY, "--out", str(tmp_path / "cold")]) == 0
-    warm = torch.load(tmp_path / "warm" / "last.pt", weights_only=False)["model"]
-    cold = torch.load(tmp_path / "cold" / "last.pt", weights_only=False)["model"]
+    warm = torch.load(tmp_path / "warm" / "last.pt", weights_only=True)["model"]
+    cold = torch.load(tmp_path / "cold" / "last.pt", weights_only=True)["model"]
     weights = [k for k, v in shipped.items() if v.is_floating_point() and "running_" not in k]  # not BN statistics
     # step 0 of the warm-up runs at 1e-5 of the peak rate, moving a weight by ~1e-8: the run starts where the
     # export ended
     assert max((warm[k] - shipped[k].float()).abs().max().item() for k in weights) < 1e-3
     assert max((cold[k] - shipped[k].float()).abs().max().item() for k in weights) > 0.05
     narrow = [a if a != "16" else "8" for a in TINY]
+    capsys.readouterr()
     assert train.main([*args, *narrow, "--out", str(tmp_path / "x"), "--init", str(tmp_path / "shipped.pt")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()[-1]  # after the progress bars
-    assert err.startswith("error:") and "another model config" in err
+    err = capsys.readouterr().err.strip()  # one line, before any cache is read: the width it needs
+    assert err.startswith("error:") and "another shape than this run's: pass --width 16" in err and "\n" not in err
 
 
 def test_instruction_sensitivity_measures_how_far_the_instruction_moves_the_target():
