@@ -49,6 +49,7 @@ from .data.dataset import DatasetError, DemoDataset
 from .data.pointcloud import PointCloudConfig, sample_points
 from .model.geometry import build_geometry
 from .model.polarnet import PolarNet, PolarNetConfig
+from .model.rotation import euler_bins
 from .model.text_encoder import TextEncoder, pad_tokens
 from .precision import PRECISIONS, use_bf16
 from .provenance import versions
@@ -62,7 +63,11 @@ class TrainError(Exception):
 PRESETS = {"cpu2h": dict(num_steps=1800, warmup_steps=100, save_every=100, log_every=10),   # one task
            "cpu4h": dict(num_steps=3000, warmup_steps=100, save_every=100, log_every=10),   # several tasks
            # several tasks, starting from a single-task checkpoint (--init): RESULTS.md, multitask3
-           "cpu4h-warm": dict(num_steps=1000, warmup_steps=100, save_every=100, log_every=10)}
+           "cpu4h-warm": dict(num_steps=1000, warmup_steps=100, save_every=100, log_every=10),
+           # the 18 tasks, from multitask3.pt (--init), in stages of at most 2.4 h each (RESULTS.md, multitask18):
+           # stage 1 --init checkpoints/multitask3.pt; stage k+1 --resume, or --init <stage k's export> --init-continue
+           "mt18": dict(num_steps=3000, warmup_steps=100, save_every=100, log_every=10, val_every=300,
+                        stop_after_hours=2.4)}
 
 
 @dataclass
@@ -84,6 +89,8 @@ class TrainConfig:
     num_layers: int = 2
     text_encoder: str = "minilm"  # minilm | clip
     text_encoder_path: str = ""   # local dir or cached hub name ("" = the encoder's default)
+    collision_head: bool = True   # also learn PerAct's ignore-collisions flag (the paper's head has none)
+    rotation_bins: int = 0        # 0: regress the quaternion (the paper); 72: 5-degree Euler bins (PerAct)
     # optimisation
     num_steps: int = 100_000
     batch_episodes: int = 8
@@ -106,8 +113,10 @@ class TrainConfig:
     log_every: int = 50
     stop_after: int = 0           # end this run (checkpoint saved) after this step; 0 = at num_steps
     init: str = ""                # start from this checkpoint's weights (optimizer and step start afresh)
+    init_continue: bool = False   # with --init: continue the checkpoint's schedule at its step (a staged recipe)
+    stop_after_hours: float = 0.0  # end this run (checkpoint saved) after this much training time; 0 = never
     resume: bool = False
-    preset: str = ""              # "" | cpu2h | cpu4h | cpu4h-warm: a named recipe (PRESETS); explicit flags override it
+    preset: str = ""              # "" | cpu2h | cpu4h | cpu4h-warm | mt18: a named recipe (PRESETS); explicit flags override it
 
     def pointcloud(self) -> PointCloudConfig:
         return PointCloudConfig(tuple(self.cameras), self.use_rgb, self.use_normal, self.use_height,
@@ -164,8 +173,8 @@ class WindowDataset(torch.utils.data.Dataset):
             samples.append(dict(
                 fts=torch.from_numpy(sample_points(fts, self.npoints, rng)),
                 center=torch.from_numpy(ep["centers"][t]), radius=torch.tensor(ep["radii"][t]),
-                step_id=torch.tensor(t), state=torch.from_numpy(ep["states"][t]),
-                target=torch.from_numpy(ep["states"][t + 1]),
+                step_id=torch.tensor(t), state=torch.from_numpy(ep["states"][t][:8]),  # (8,) gripper now
+                target=torch.from_numpy(ep["states"][t + 1]),                        # (9,) next keystep
                 txt=self.text[instr[int(rng.integers(len(instr)))]]))
         return samples
 
@@ -218,18 +227,24 @@ def validation_batches(episodes: list[tuple[Path, int]], text: dict, cfg: TrainC
     return [collate([samples[i:i + max_keysteps]]) for i in range(0, len(samples), max_keysteps)]
 
 
-def action_errors(pos: torch.Tensor, quat: torch.Tensor, opened: torch.Tensor, target: torch.Tensor) -> dict[str, torch.Tensor]:
-    """pos (B, 3) m, quat (B, 4) xyzw, opened (B,) 0/1, target (B, 8) -> per keystep: position error (cm),
-    rotation error (degrees, geodesic, sign-symmetric), open state correct (0/1)."""
+def action_errors(pos: torch.Tensor, quat: torch.Tensor, opened: torch.Tensor, target: torch.Tensor,
+                  ignore: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """pos (B, 3) m, quat (B, 4) xyzw, opened (B,) 0/1, target (B, 9) [xyz, quat, open, ignore_collisions],
+    ignore (B,) 0/1 or None -> per keystep: position error (cm), rotation error (degrees, geodesic,
+    sign-symmetric), open state correct (0/1), collision flag correct (0/1, with ``ignore``)."""
     err = (pos.float() - target[:, :3]).norm(dim=-1) * 100
     dot = (F.normalize(quat.float(), dim=-1) * F.normalize(target[:, 3:7], dim=-1)).sum(-1).abs().clamp(max=1.0)
-    return {"pos_cm": err, "rot_deg": torch.rad2deg(2 * torch.acos(dot)),
-            "open_acc": (opened.float() == target[:, 7]).float()}
+    errors = {"pos_cm": err, "rot_deg": torch.rad2deg(2 * torch.acos(dot)),
+              "open_acc": (opened.float() == target[:, 7]).float()}
+    if ignore is not None:
+        errors["collision_acc"] = (ignore.float() == target[:, 8]).float()
+    return errors
 
 
 def prediction_errors(out: dict, target: torch.Tensor) -> dict[str, torch.Tensor]:
-    """:func:`action_errors` of the network's output (open = positive logit)."""
-    return action_errors(out["pos"], out["quat"], out["open_logit"] > 0, target)
+    """:func:`action_errors` of the network's output (open, ignore collisions = positive logit)."""
+    ignore = out["collision_logit"] > 0 if "collision_logit" in out else None
+    return action_errors(out["pos"], out["quat"], out["open_logit"] > 0, target, ignore)
 
 
 @torch.no_grad()
@@ -256,20 +271,31 @@ def validate(model, batches: dict[str, list[dict]], device, bf16: bool) -> dict:
 
 
 def error_summary(errs: dict[str, torch.Tensor]) -> dict[str, float]:
-    return {"pos_cm_mean": float(errs["pos_cm"].mean()), "pos_cm_median": float(errs["pos_cm"].median()),
-            "rot_deg_mean": float(errs["rot_deg"].mean()), "rot_deg_median": float(errs["rot_deg"].median()),
-            "open_acc": float(errs["open_acc"].mean()), "keysteps": int(len(errs["pos_cm"]))}
+    summary = {"pos_cm_mean": float(errs["pos_cm"].mean()), "pos_cm_median": float(errs["pos_cm"].median()),
+               "rot_deg_mean": float(errs["rot_deg"].mean()), "rot_deg_median": float(errs["rot_deg"].median()),
+               "open_acc": float(errs["open_acc"].mean()), "keysteps": int(len(errs["pos_cm"]))}
+    if "collision_acc" in errs:
+        summary["collision_acc"] = float(errs["collision_acc"].mean())
+    return summary
 
 
 # ---------------------------------------------------------------------------------------------- model
 
 def polarnet_loss(out: dict, target: torch.Tensor) -> tuple[torch.Tensor, dict]:
-    """target (B, 8) [xyz m, quat xyzw, open]: position MSE (m^2) + sign-symmetric quaternion MSE + open BCE."""
+    """target (B, 9) [xyz m, quat xyzw, open, ignore_collisions]: position MSE (m^2) + sign-symmetric
+    quaternion MSE (or the Euler bins' cross-entropy) + open BCE (+ ignore-collisions BCE, weighted as the open state, with the collision head)."""
     pos = F.mse_loss(out["pos"], target[:, :3])
     q, q_gt = out["quat"], target[:, 3:7]
-    rot = torch.minimum(((q - q_gt) ** 2).mean(-1), ((q + q_gt) ** 2).mean(-1)).mean()
+    if "rot_logits" in out:   # Euler bins: cross-entropy per angle, averaged over the three
+        logits = out["rot_logits"]                                          # (B, 3, bins)
+        rot = F.cross_entropy(logits.flatten(0, 1), euler_bins(q_gt, logits.shape[-1]).flatten())
+    else:
+        rot = torch.minimum(((q - q_gt) ** 2).mean(-1), ((q + q_gt) ** 2).mean(-1)).mean()
     opn = F.binary_cross_entropy_with_logits(out["open_logit"], target[:, 7])
-    return pos + rot + opn, {"pos": pos.item(), "rot": rot.item(), "open": opn.item()}
+    terms = {"pos": pos, "rot": rot, "open": opn}
+    if "collision_logit" in out:
+        terms["collision"] = F.binary_cross_entropy_with_logits(out["collision_logit"], target[:, 8])
+    return sum(terms.values()), {k: v.item() for k, v in terms.items()}
 
 
 def forward(model, batch: dict, device) -> dict:
@@ -287,11 +313,16 @@ def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Adam
                              lr=cfg.lr, betas=(0.9, 0.98), eps=1e-6)
 
 
-def lr_factor(step: int, cfg: TrainConfig) -> float:
-    """Linear warmup, then linear decay to num_steps, floored at 1e-5 (reference warmup_linear)."""
+def lr_factor(step: int, cfg: TrainConfig, rewarm_from: int | None = None) -> float:
+    """Linear warmup, then linear decay to num_steps, floored at 1e-5 (reference warmup_linear); a stage
+    continued at step ``rewarm_from`` without optimiser state ramps up over REWARM_STEPS first."""
     if step < cfg.warmup_steps:
-        return max(step / cfg.warmup_steps, 1e-5)
-    return max((cfg.num_steps - step) / max(cfg.num_steps - cfg.warmup_steps, 1), 1e-5)
+        factor = max(step / cfg.warmup_steps, 1e-5)
+    else:
+        factor = max((cfg.num_steps - step) / max(cfg.num_steps - cfg.warmup_steps, 1), 1e-5)
+    if rewarm_from is not None:
+        factor *= min(1.0, (step - rewarm_from + 1) / REWARM_STEPS)
+    return factor
 
 
 def save_checkpoint(path: Path, model, optimizer, step: int, cfg: TrainConfig, tasks: list[str], text_path: str,
@@ -378,18 +409,29 @@ def init_weights(model: PolarNet, ck: dict, path: str, model_config: dict, text_
     """Load checkpoint ``ck``'s weights (read from ``path``: a run's checkpoint or an exported one, any
     float dtype) into ``model``; TrainError unless it was trained with the same model config and text
     encoder."""
-    if ck["model_config"] != model_config:
+    heads = asdict(PolarNetConfig.from_dict(ck["model_config"]))
+    if {**heads, "collision_head": None} != {**model_config, "collision_head": None}:
         raise TrainError(f"--init {path} has another model config than this run: give the same --width, "
                          f"--num-layers and point features")
     if ck["text_encoder"]["name"] != text_encoder:
         raise TrainError(f"--init {path} was trained with text encoder {ck['text_encoder']['name']}, "
                          f"this run uses {text_encoder}")
-    model.load_state_dict({k: v.float() for k, v in ck["model"].items()})
+    weights = {k: v.float() for k, v in ck["model"].items()}
+    own = model.state_dict()
+    for name, value in weights.items():   # a head with or without the collision output: shared rows only
+        if value.shape != own[name].shape and value.shape[1:] == own[name].shape[1:]:
+            rows = min(len(value), len(own[name]))
+            weights[name] = torch.cat([value[:rows], own[name][rows:]])[:len(own[name])]
+    model.load_state_dict(weights)
 
+
+# A stage continued from an exported checkpoint (--init-continue) has no optimiser state: its learning rate
+# ramps from 0 back to the schedule's over this many steps, as Adam's moments are rebuilt.
+REWARM_STEPS = 20
 
 # Fields a resumed run may take from the command line: where and how fast it runs, where it stops, what it
 # logs. Everything else (data, model, schedule, seed, validation) is the run's own, from its checkpoint.
-RESUME_MAY_CHANGE = ("out", "resume", "stop_after", "device", "precision", "num_workers", "precompute_geometry",
+RESUME_MAY_CHANGE = ("out", "resume", "stop_after", "stop_after_hours", "device", "precision", "num_workers", "precompute_geometry",
                      "cache_root", "log_every")
 
 
@@ -429,11 +471,34 @@ def resumed_config(cfg: TrainConfig, ck: dict, path: Path, given: set[str] | Non
                          f"{'it' if one else 'them'} out (only "
                          f"{', '.join(_flag(n) for n in RESUME_MAY_CHANGE if n not in ('out', 'resume'))} may change), "
                          f"or start a new run in another --out")
-    return TrainConfig(**{**saved, **{n: getattr(cfg, n) for n in RESUME_MAY_CHANGE}})
+    # a stage's time budget is the run's own (its preset's) unless the command line gives another
+    taken = [n for n in RESUME_MAY_CHANGE if n != "stop_after_hours" or n in given]
+    return TrainConfig(**{**saved, **{n: getattr(cfg, n) for n in taken}})
 
 
 def _show(value) -> str:
     return " ".join(map(str, value)) if isinstance(value, list) else ("''" if value == "" else str(value))
+
+
+def check_continue(cfg: TrainConfig, ck: dict | None) -> None:
+    """TrainError unless ``--init-continue`` has an ``--init`` checkpoint whose schedule this run continues."""
+    if ck is None:
+        raise TrainError("--init-continue continues an --init checkpoint's schedule: give --init CKPT "
+                         "(with --resume the run directory's own state is used)")
+    saved = ck.get("train_config") or {}
+    if saved.get("num_steps") != cfg.num_steps or int(ck.get("step", 0)) >= cfg.num_steps:
+        raise TrainError(f"--init-continue: {cfg.init} is step {ck.get('step')} of a {saved.get('num_steps')}-step "
+                         f"schedule; continue it with the same --preset (or --num-steps), which it must not have "
+                         f"reached, or drop --init-continue to start a new schedule")
+
+
+def _agreed(flag: bool, world: int) -> bool:
+    """``flag`` on any rank, on every rank (ranks must stop at the same step)."""
+    if world == 1:
+        return flag
+    t = torch.tensor([float(flag)])
+    torch.distributed.all_reduce(t, op=torch.distributed.ReduceOp.MAX)
+    return bool(t.item())
 
 
 def check_init(cfg: TrainConfig, ck: dict, path: str) -> None:
@@ -467,6 +532,8 @@ def train(cfg: TrainConfig, given: set[str] | None = None) -> dict:
     init = load_checkpoint(cfg.init) if cfg.init and resumed is None else None
     if init is not None:
         check_init(cfg, init, cfg.init)
+    if cfg.init_continue:
+        check_continue(cfg, init)
 
     device = torch.device("cuda" if cfg.device == "auto" and torch.cuda.is_available() else
                           ("cpu" if cfg.device == "auto" else cfg.device))
@@ -489,12 +556,17 @@ def train(cfg: TrainConfig, given: set[str] | None = None) -> dict:
         val_episodes = val_episodes + held
 
     model_cfg = PolarNetConfig(in_channels=cfg.pointcloud().in_channels, width=cfg.width,
-                               num_layers=cfg.num_layers, text_dim=next(iter(text.values())).shape[1])
+                               num_layers=cfg.num_layers, text_dim=next(iter(text.values())).shape[1],
+                               collision_head=cfg.collision_head, rotation_bins=cfg.rotation_bins)
     model = PolarNet(model_cfg).to(device)
     optimizer = make_optimizer(model, cfg)
-    start = 0
+    start, rewarm_from = 0, None
     if init is not None:
         init_weights(model, init, cfg.init, asdict(model_cfg), cfg.text_encoder)
+        if cfg.init_continue:
+            start = rewarm_from = int(init["step"])
+            for group in optimizer.param_groups:                        # what a scheduler mid-schedule needs
+                group.setdefault("initial_lr", group["lr"])
     if resumed is not None:
         if asdict(checkpoint_model_config(resumed["model_config"])) != asdict(model_cfg):
             raise TrainError(f"checkpoint {ckpt_path} was trained with another model config")
@@ -506,7 +578,8 @@ def train(cfg: TrainConfig, given: set[str] | None = None) -> dict:
         if device.type == "cuda":
             model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
         model = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=True)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(s, cfg), last_epoch=start - 1)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(s, cfg, rewarm_from),
+                                                  last_epoch=start - 1)
 
     collate = Collate(model_cfg if cfg.precompute_geometry else None)
     loader = torch.utils.data.DataLoader(
@@ -529,7 +602,8 @@ def train(cfg: TrainConfig, given: set[str] | None = None) -> dict:
     if stop <= start:
         raise TrainError(f"--stop-after {cfg.stop_after}: the run is already at step {start}; give a later step "
                          f"(0 = at --num-steps {cfg.num_steps})")
-    wall_before, paused_before = (resumed or {}).get("wall_s", 0.0), (resumed or {}).get("paused_s", 0.0)
+    before = resumed or (init if cfg.init_continue else None) or {}   # time of the stages before this one
+    wall_before, paused_before = before.get("wall_s", 0.0), before.get("paused_s", 0.0)
     clock = RunningClock()
     for batch in tqdm(loader, total=stop - start, initial=0, desc="train", disable=rank != 0):
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
@@ -541,6 +615,8 @@ def train(cfg: TrainConfig, given: set[str] | None = None) -> dict:
         optimizer.step()
         scheduler.step()
         step += 1
+        if cfg.stop_after_hours and _agreed(clock.running_s() >= cfg.stop_after_hours * 3600, world):
+            stop = step                                                  # out of time: this step ends the run
         if writer is not None and (step % cfg.log_every == 0 or step == stop):
             writer.add_scalar("loss/total", loss.item(), step)
             for k, v in parts.items():
@@ -623,6 +699,9 @@ FLAG_HELP = {
     "origin": "point-cloud origin: gripper | center", "remove_table": "drop table points (except table tasks)",
     "remove_background": "crop to the workspace box", "npoints": "points sampled per keystep",
     "width": "PointNeXt width (64 = the paper's PointNeXt-S c64)", "num_layers": "fusion transformer layers",
+    "collision_head": "also predict the ignore-collisions flag, trained like the open state",
+    "rotation_bins": "0 = regress a quaternion (the paper's head); n = classify each Euler angle into n bins "
+                     "(72 = 5 degrees, as PerAct and the reference code's discrete option)",
     "text_encoder": "minilm (offline default) | clip", "text_encoder_path": "local directory or cached hub name",
     "num_steps": "training steps (the schedule decays to zero at this step)",
     "batch_episodes": "episodes per step and rank; each gives a window of <= max-window keysteps",
@@ -639,6 +718,11 @@ FLAG_HELP = {
                   "--resume goes on); 0 = at num-steps",
     "init": "start from this checkpoint's weights (a run's or an exported one; same model config); "
             "the optimizer, schedule and step start afresh; a resumed run keeps its own",
+    "init_continue": "with --init: start at the checkpoint's step and wall time and continue its schedule (the "
+                     "same --num-steps), the next stage of a staged recipe where the run directory is gone; the "
+                     f"optimizer starts afresh, its learning rate ramped back over {REWARM_STEPS} steps",
+    "stop_after_hours": "end this run (checkpoint saved) once it has trained this many hours (pauses left out); "
+                        "a stage of a long recipe; 0 = no limit",
     "resume": "continue the run in OUT from OUT/last.pt with its own data, model and schedule (leave those flags "
               "out; one that contradicts the run is an error); only " + ", ".join(
                   _flag(n) for n in RESUME_MAY_CHANGE if n not in ("out", "resume")) + " may change", "preset": "named recipe: " + "; ".join(f"{k} = {v}" for k, v in PRESETS.items()),

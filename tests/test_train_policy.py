@@ -74,6 +74,8 @@ def test_overfits_training_keysteps(overfit, data):
     assert np.mean(errors) < 0.028 and max(errors) < 0.06, errors
     opens = [policy.act(ep.keysteps[k], ep.instructions[0], k)[7] for ep in eps for k in range(3)]
     assert opens == [ep.actions()[k, 7] for ep in eps for k in range(3)]
+    flags = [policy.act(ep.keysteps[k], ep.instructions[0], k)[8] for ep in eps for k in range(len(ep.keysteps) - 1)]
+    assert flags == [ep.actions()[k, 8] for ep in eps for k in range(len(ep.keysteps) - 1)]
     assert (overfit.parent / "tb").is_dir()
 
 
@@ -84,7 +86,7 @@ def test_checkpoint_round_trip_and_action_format(overfit, data):
     ks = eps[1].keysteps[2]
     out_a, out_b = a.act(ks, eps[1].instructions[1], 2), b.act(ks, eps[1].instructions[1], 2)
     np.testing.assert_array_equal(out_a, out_b)
-    assert out_a.shape == (8,) and out_a[7] in (0.0, 1.0)
+    assert out_a.shape == (9,) and out_a[7] in (0.0, 1.0) and out_a[8] in (0.0, 1.0)
     assert np.linalg.norm(out_a[3:7]) == pytest.approx(1.0, abs=1e-6)
     ck = torch.load(overfit, weights_only=True)
     assert ck["step"] == 600 and ck["schema"] == train.CHECKPOINT_SCHEMA and ck["versions"]["torch"]

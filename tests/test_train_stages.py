@@ -1,0 +1,69 @@
+"""A long recipe in stages: a run ends on a time budget, and the next stage continues its schedule from
+the exported checkpoint on a machine without the run directory (--init ... --init-continue)."""
+
+import pytest
+import torch
+
+from polarnet_ms import train
+from polarnet_ms.data.cache import build_cache
+from polarnet_ms.data.dataset import DemoDataset
+from polarnet_ms.data.pointcloud import PointCloudConfig
+from polarnet_ms.export import export
+
+TINY = ["--npoints", "512", "--width", "16", "--num-layers", "1", "--batch-episodes", "2", "--warmup-steps", "2",
+        "--save-every", "2", "--log-every", "1"]
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory, small_dataset):
+    demos = DemoDataset(small_dataset / "open_drawer")
+    return build_cache([demos[i] for i in range(2)], "open_drawer", tmp_path_factory.mktemp("stages") / "cache",
+                       PointCloudConfig(npoints=512))
+
+
+def test_stop_after_hours_ends_the_run_with_a_checkpoint(cache, tmp_path):
+    """A budget shorter than one step: the run ends after its first step, checkpointed, schedule unchanged."""
+    assert train.main(["--datasets", str(cache), *TINY, "--num-steps", "6", "--stop-after-hours", "1e-9",
+                       "--out", str(tmp_path / "run")]) == 0
+    ck = torch.load(tmp_path / "run" / "last.pt", weights_only=True)
+    assert ck["step"] == 1 and ck["train_config"]["num_steps"] == 6 and ck["wall_s"] > 0
+
+
+def test_init_continue_goes_on_with_the_schedule(cache, tmp_path, capsys):
+    """Stage 1 stops at step 3 of 6 and is exported (float16, no optimiser); stage 2 starts there, from
+    those weights, and ends at step 6 with the two stages' wall time added up."""
+    args = ["--datasets", str(cache), *TINY, "--num-steps", "6"]
+    assert train.main([*args, "--stop-after", "3", "--out", str(tmp_path / "s1")]) == 0
+    export(tmp_path / "s1" / "last.pt", tmp_path / "stage1.pt")
+    stage1 = torch.load(tmp_path / "stage1.pt", weights_only=True)
+    assert train.main([*args, "--init", str(tmp_path / "stage1.pt"), "--init-continue", "--stop-after", "4",
+                       "--out", str(tmp_path / "s2")]) == 0
+    after_one = torch.load(tmp_path / "s2" / "last.pt", weights_only=True)
+    assert after_one["step"] == 4 and after_one["wall_s"] > stage1["wall_s"]
+    # one step at the re-warmed rate (1/REWARM_STEPS of the schedule's: ~2e-5 here) moved the weights, but
+    # little (BatchNorm's running statistics are not weights)
+    moved = max(float((after_one["model"][k].float() - v.float()).abs().max()) for k, v in stage1["model"].items()
+                if v.is_floating_point() and "running" not in k)
+    assert 0 < moved < 1e-3
+    assert train.lr_factor(3, train.TrainConfig(num_steps=6, warmup_steps=2), 3) == pytest.approx(
+        train.lr_factor(3, train.TrainConfig(num_steps=6, warmup_steps=2)) / train.REWARM_STEPS)
+    capsys.readouterr()
+    # another schedule length is refused, in one line, before anything is written
+    assert train.main([*args[:-1], "9", "--init", str(tmp_path / "stage1.pt"), "--init-continue",
+                       "--out", str(tmp_path / "s3")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "6-step schedule" in err and not (tmp_path / "s3").exists()
+    assert train.main([*args, "--init-continue", "--out", str(tmp_path / "s4")]) == 2
+    assert "give --init" in capsys.readouterr().err
+
+
+def test_resume_keeps_the_stage_budget_unless_given(tmp_path):
+    """A resumed stage keeps the run's --stop-after-hours (the preset's 2.4 h) unless the command line
+    gives another, like the rest of the run's config."""
+    ck = {"train_config": {**train.asdict(train.TrainConfig(stop_after_hours=2.4, num_steps=3000))},
+          "model_config": train.asdict(train.PolarNetConfig())}
+    kept = train.resumed_config(train.TrainConfig(resume=True), ck, tmp_path / "last.pt", given={"resume", "out"})
+    assert kept.stop_after_hours == 2.4 and kept.num_steps == 3000
+    changed = train.resumed_config(train.TrainConfig(resume=True, stop_after_hours=1.0), ck, tmp_path / "last.pt",
+                                   given={"resume", "out", "stop_after_hours"})
+    assert changed.stop_after_hours == 1.0
