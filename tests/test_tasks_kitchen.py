@@ -72,3 +72,15 @@ def test_the_meats_mesh_lies_on_a_horizontal_face():
     bottom = mesh.vertices[:, 2] < mesh.vertices[:, 2].min() + 1e-6
     assert bottom.sum() == 3 and abs(mesh.vertices[:, 2].min() + SPHERE_FACE_DEPTH) < 1e-5
     assert abs(mesh.vertices[:, 2].max() - SPHERE_FACE_DEPTH) < 1e-5
+
+
+@pytest.mark.parametrize("variation", [0, 1])   # the target is jar0, jar1
+def test_close_jar_waypoints_are_rigid_in_the_lid_and_jar_frames(make_env, variation):
+    """The round lid's and target jar's frames point from the lid to the jar; the hand is fixed in them."""
+    env = make_env("close_jar")
+    assert_rigid_in_anchor_frames(env, variation)
+    base = env.unwrapped
+    lid, jar = base.lid.pose.sp, base.target.pose.sp
+    towards = (jar.p - lid.p)[:2] / np.linalg.norm((jar.p - lid.p)[:2])
+    for frame in (lid, jar):
+        assert np.dot(frame.to_transformation_matrix()[:2, 0], towards) > np.cos(np.deg2rad(2))
