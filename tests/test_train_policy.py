@@ -196,7 +196,7 @@ def test_precomputed_geometry_batches_match_model(data):
     windows = [ds[(0, 7)], ds[(1, 8)]]
     assert [len(w) for w in windows] == [3, 3] and windows[0][0]["step_id"] <= 1
     batch = train.Collate(model.cfg)(windows)
-    assert batch["fts"].shape == (6, 512, 10) and batch["target"].shape == (6, 8)
+    assert batch["fts"].shape == (6, 512, 10) and batch["target"].shape == (6, 9) and batch["state"].shape == (6, 8)
     with torch.no_grad():
         a = train.forward(model, batch, "cpu")
         b = train.forward(model, {k: v for k, v in batch.items() if k != "geometry"}, "cpu")
