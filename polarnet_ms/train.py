@@ -51,7 +51,7 @@ from .model.geometry import build_geometry
 from .model.polarnet import PolarNet, PolarNetConfig
 from .model.rotation import euler_bins
 from .model.text_encoder import TextEncoder, pad_tokens
-from .precision import PRECISIONS, use_bf16
+from .precision import PRECISIONS, choose
 from .provenance import versions
 
 
@@ -538,7 +538,10 @@ def train(cfg: TrainConfig, given: set[str] | None = None) -> dict:
     device = torch.device("cuda" if cfg.device == "auto" and torch.cuda.is_available() else
                           ("cpu" if cfg.device == "auto" else cfg.device))
     world, rank, device = _distributed(device)
-    bf16 = use_bf16(cfg.precision, device)
+    precision = choose(cfg.precision, device)                       # which, and why (printed, and in the result)
+    bf16 = precision.bf16
+    if rank == 0:
+        print(f"precision: {precision}", file=sys.stderr, flush=True)
     torch.manual_seed(cfg.seed + rank)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -644,7 +647,8 @@ def train(cfg: TrainConfig, given: set[str] | None = None) -> dict:
     clock.close()
     if writer is not None:
         writer.close()
-    result = {"checkpoint": str(ckpt_path), "step": step, "precision": "bf16" if bf16 else "fp32", "world_size": world,
+    result = {"checkpoint": str(ckpt_path), "step": step, "precision": precision.name,
+              "precision_reason": precision.reason, "world_size": world,
               "rank": rank}
     if world > 1:
         result["ranks_in_sync"] = ranks_in_sync(model)
