@@ -30,9 +30,17 @@ The tall sweep starts at the grasp's y (RLBench: 2.5 cm further +y, which pushes
 the holder). The last two moves are straight Cartesian lines (RLBench plans them in joint space).
 Our executor sweeps at up to ~0.75 m/s: the dirt's friction (1.0) and the pans' floors (1.0) keep
 it from sliding past the sensor, and the head pushes it from 3 mm up so it slides, not tumbles.
-Of the two hands pi apart about the approach, the one that keeps the wrist joint nearer the
-middle of its range (:func:`hand_x_up`). Side walls cover only the back of each dustpan: the
-0.26 m head is wider than both.
+Side walls cover only the back of each dustpan: the 0.26 m head is wider than both.
+
+Frames: the grasp and the pre-grasp are fixed in the broom's frame (anchor ``broom``): of the two
+hands pi apart about the approach (equivalent for the square handle), always the one whose tool x
+axis points down the handle (:func:`hand_rotation`). Over the whole task it keeps the wrist joint
+at 1.6-1.8 rad in the placements with yaw near 0 and within 0.3 rad of 0 in those near pi (the two
+the footprint admits); its limit is 2.9. The other hand, which an earlier rule took for yaws near 0
+(chosen by the robot's line of sight), puts it near -1.5 rad there and near its limit near pi. The
+sweep poses are fixed in the chosen dustpan's frame (anchor ``dustpan_tall`` / ``dustpan_short``),
+given the broom's pose in the hand. No scene is re-drawn for this rule: the reset's reachability
+check (as for every task) re-draws only placements whose waypoints are out of reach.
 """
 
 from dataclasses import dataclass
@@ -44,7 +52,7 @@ from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.blocks import build_box_actor, sensor_box
 from polarnet_ms.sim.builders import add_box, half_extents
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn
-from polarnet_ms.sim.poses import about_x, azimuth, pose_from_matrix, pose_in_hand, task_local
+from polarnet_ms.sim.poses import about_x, pose_from_matrix, pose_in_hand, task_local
 from polarnet_ms.sim.waypoints import Waypoint
 
 DIRT_EDGE, DIRT_MASS, DIRT_RGB, DIRT_DROP_Z = 0.01, 0.002, (0.46, 0.31, 0.31), 0.025
@@ -64,7 +72,6 @@ BROOM_AT_REST = (HOLDER_XY[0], HOLDER_XY[1] - HOLDER_SIZE[1] / 2 - HANDLE_WIDTH 
                  - (HOLDER_SIZE[2] - HEAD_SIZE[2]) * np.tan(LEAN), 0.0)
 GRASP_XY = (BROOM_AT_REST[0], BROOM_AT_REST[1] + HEAD_BEHIND)  # task frame, where the hand takes the handle
 HEAD_CLEARANCE = 0.003                                 # the head's lowest edge above the table while sweeping
-WRIST_FLIP = np.deg2rad(-15.0)  # see hand_x_up
 # Per variation: RLBench's hand path (task x, y) and the head's extra height at each point.
 SWEEPS = [[(-0.02, 0.235, 0.0), (-0.02, 0.235, 0.0), (-0.02, -0.115, 0.0)],
           [(-0.007, -0.041, 0.06), (-0.007, -0.041, 0.0), (-0.007, 0.30, 0.0)]]
@@ -95,15 +102,14 @@ PAN_FRICTION = 1.0  # floor and lip: swept dirt stops in the pan
 FLOOR, WALL, LIP, SIDE_DEPTH = 0.001, 0.006, 0.03, 0.45  # floor/wall thickness, ramp length, side walls' share
 
 
-def hand_x_up(task_pose: sapien.Pose) -> bool:
-    """Whether the hand's x axis should point up the handle (else down). Measured with our IK at
-    the grasp: with it up, the wrist joint is ~0.3 rad when the approach points straight away
-    from the robot base, ~-1.5 rad when it turns 60 deg anticlockwise (seen from above) and
-    2.5-2.9 rad (its limit is 2.9) once it turns 20 deg or more clockwise, where the other hand
-    keeps it within ~1 rad of 0; WRIST_FLIP is the turn where we switch."""
-    approach = task_pose.to_transformation_matrix()[:2, 1]
-    turn = np.arctan2(approach[1], approach[0]) - azimuth((task_pose * sapien.Pose(p=[*GRASP_XY, 0.0])).p)
-    return (turn + np.pi) % (2 * np.pi) - np.pi > WRIST_FLIP
+def hand_rotation() -> np.ndarray:
+    """(3, 3) TCP rotation in the task frame (the broom's at rest, but for its offset): the approach
+    along +y tilted HAND_TILT down, the fingers closing along x, the tool x axis down the handle.
+    Measured with our IK: the wrist joint is ~+1.6-1.8 rad for yaws near 0 and within ~0.3 rad of 0
+    for yaws near pi, the two placements the footprint admits."""
+    t = HAND_TILT
+    up_handle = np.column_stack([[0.0, np.sin(t), np.cos(t)], [1.0, 0.0, 0.0], [0.0, np.cos(t), -np.sin(t)]])
+    return up_handle @ np.diag([-1.0, -1.0, 1.0])
 
 
 def build_broom(scene):
@@ -179,14 +185,8 @@ class SweepToDustpanOfSize(RLBenchEnv):
         return [self.broom]
 
     def _hand_rotation(self) -> np.ndarray:
-        """World (3, 3) TCP rotation: approach along the task's +y tilted HAND_TILT down, fingers
-        along x; of the two such hands (pi apart about the approach), the one whose wrist joint
-        stays nearer the middle of its range (:func:`hand_x_up`)."""
-        t = HAND_TILT
-        local = np.column_stack([[0.0, np.sin(t), np.cos(t)], [1.0, 0.0, 0.0], [0.0, np.cos(t), -np.sin(t)]])
-        if not hand_x_up(self.task_pose):
-            local = local @ np.diag([-1.0, -1.0, 1.0])
-        return self.task_pose.to_transformation_matrix()[:3, :3] @ local
+        """World (3, 3) TCP rotation: :func:`hand_rotation` in the task frame."""
+        return self.task_pose.to_transformation_matrix()[:3, :3] @ hand_rotation()
 
     def _hand_pose(self, p) -> sapien.Pose:
         return pose_from_matrix(self._hand_rotation(), p)
@@ -209,8 +209,10 @@ class SweepToDustpanOfSize(RLBenchEnv):
         grasp = self._hand_pose((broom * sapien.Pose(p=[0.0, 0.0, HEAD_SIZE[2]]
                                                      + HANDLE_AXIS * (GRASP_Z - HEAD_SIZE[2]) / HANDLE_AXIS[2])).p)
         back = self.task_pose.to_transformation_matrix()[:3, 1] * PRE_GRASP_BACK
-        yield Waypoint(sapien.Pose(p=grasp.p - back, q=grasp.q), name="before_handle")
-        yield Waypoint(grasp, gripper=0.0, name="grasp_handle")
+        broom_name, pan = self.broom.name, self.dustpans[self.variation].name
+        yield Waypoint(sapien.Pose(p=grasp.p - back, q=grasp.q), name="before_handle", anchor=broom_name)
+        yield Waypoint(grasp, gripper=0.0, name="grasp_handle", anchor=broom_name)
         for k, ((x, y, up), name) in enumerate(zip(SWEEPS[self.variation], SWEEP_NAMES[self.variation])):
             head = (x, y - HEAD_BEHIND, HEAD_CLEARANCE + up)
-            yield Waypoint(self._hand_for_head(head, grasp), ignore_collisions=True, linear=k > 0, name=name)
+            yield Waypoint(self._hand_for_head(head, grasp), ignore_collisions=True, linear=k > 0, name=name,
+                           anchor=pan)

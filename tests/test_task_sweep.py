@@ -4,6 +4,7 @@
 import gymnasium as gym
 import pytest
 import sapien
+from conftest import assert_rigid_in_anchor_frames
 
 import task_defs.sweep_to_dustpan_of_size as sweep
 from demo_gen.recorder import TrajectoryRecorder
@@ -43,3 +44,12 @@ def test_success_needs_all_dirt_in_the_chosen_dustpan(env):
         assert base.success_condition(), variation
         put(base.dirt[0], outside)
         assert not base.success_condition(), variation
+
+
+def test_waypoints_are_fixed_in_the_broom_and_the_dustpan_frames(env):
+    """The grasp is one pose in the broom's frame and the sweep one path in the chosen dustpan's,
+    in placements near yaw 0 and near pi alike (seeds 0-5 have both): one mode per variation."""
+    for variation in range(2):
+        assert_rigid_in_anchor_frames(env, variation, seeds=range(6))
+        anchors = {wp.anchor for wp in env.unwrapped.expert()}
+        assert anchors == {"broom", f"dustpan_{sweep.DUSTPANS[variation].name}"}
