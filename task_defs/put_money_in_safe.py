@@ -16,11 +16,20 @@ shoulder near its limit, from which the descent has no continuous IK); straight 
 outside the front and 1.5 cm above their drop (linear); straight in onto the shelf, the notes 5 mm
 above it and their near end 2.5 cm inside the front, open (linear, ignore_collisions). The hand
 approaches along the notes' length, pitched 30 deg down, fingers closing across their width 2.5 cm
-from the end nearer the robot (RLBench: a similar tilted side grasp), and puts them in lengthwise
-through the front, so the flat hand fits between the shelves. The put-in heading is the safe's
-axis turned by up to 20 deg away from the line to the robot's base (the notes then lie up to 20
-deg askew, off the centre line away from the hand's wide end): pointing straight away from the
-robot, the hand holding the notes in front of the safe has its wrist over the robot's base.
+from one end (RLBench: a similar tilted side grasp), and puts them in lengthwise through the front,
+so the flat hand fits between the shelves. The put-in heading is the safe's inward axis turned 20
+deg towards its door side (the notes then lie 20 deg askew, off the centre line away from the
+hand's wide end): pointing straight in, the hand holding the notes in front of the safe has its
+wrist over the robot's base.
+Frames: the grasp is fixed in the notes' frame (anchor ``dollar_stack``) and the put-in in the
+safe's (``safe_body``); neither depends on the robot. Of the notes' two ends the hand grips the one
+that has it pointing into the safe-frame quadrant between the inward and the door-side axes: the
+notes' yaw is drawn in [0, pi/2] in the safe's frame, so this end never switches (it would at
+-pi/4 and 3pi/4). An earlier rule took the end that pointed the hand away from the robot (the other
+end for notes turned beyond ~75 deg) and skewed the put-in by the robot's line of sight (+-20 deg,
+the sign flipping where the safe faces the robot square on; in the yaws the footprint admits, 72-90
+deg, it was always +20, up to 2 deg less). Placements whose grasp is then out of reach are re-drawn
+by the reset's reachability check.
 Deviations: RLBench's notes are 9.3 cm wide and attached to the gripper; the Panda opens 8 cm,
 so ours are 6.6 cm wide (a dollar bill's width) and held by friction alone (solved with 40 PhysX
 position iterations, as other carried objects). RLBench's wp2 is one transit point beside the
@@ -34,12 +43,12 @@ ignores collisions because our planner counts the held notes as part of the hand
 import numpy as np
 import sapien
 
-from polarnet_ms.sim.base_env import ROBOT_BASE, RLBenchEnv, register_task
+from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.blocks import build_gripped_bar
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
 from polarnet_ms.sim.lamp_and_safe import (MONEY_FRICTION, MONEY_MASS, MONEY_RGB, MONEY_SIZE, MONEY_SOLVER_ITERATIONS,
                                            SAFE, build_safe, pitched_grasp)
-from polarnet_ms.sim.poses import about_z, azimuth, nearest_equivalent, task_local, yaw_pose
+from polarnet_ms.sim.poses import about_z, task_local, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary
 from polarnet_ms.sim.waypoints import Waypoint
 
@@ -51,7 +60,7 @@ PITCH = np.deg2rad(30.0)                        # the approach, below horizontal
 GRIP_FROM_END = 0.025                           # finger pads' centre from the notes' near end
 GRIP_ABOVE_CENTRE = 0.003                       # TCP above the notes' mid-height: the fingertips clear the support
 PRE_GRASP, LIFT = 0.10, 0.10
-OFF_RADIAL, MAX_SKEW = np.deg2rad(60.0), np.deg2rad(20.0)   # see PutMoneyInSafe._put_in
+SKEW = np.deg2rad(20.0)                         # the put-in heading from the safe's axis (see PutMoneyInSafe._put_in)
 HAND_CLEARING = 0.09                            # the notes' sideways offset per unit sin(skew) (m)
 DROP_INSIDE = 0.025                             # the notes' near end this far inside the front when put down
 OUTSIDE = 0.02                                  # ... and their far end this far outside it in front of the shelf
@@ -109,17 +118,14 @@ class PutMoneyInSafe(RLBenchEnv):
         """How the notes go in: (world heading (3,), the notes' centre on the shelf (3,), the
         distance back along the heading at which they are fully outside the front).
 
-        The heading is the safe's inward axis skewed by up to MAX_SKEW so that it makes
-        OFF_RADIAL with the line from the robot base: a hand pointing straight away from the robot
-        puts its wrist over the robot's base when it holds the notes in front of the safe. A skewed
-        hand's 21 cm width reaches sideways into the safe, so the notes are put down off the
-        centre line, away from the side its wide end points to."""
+        The heading is the safe's inward axis turned SKEW anticlockwise (towards the door's side),
+        fixed in the safe's frame: a hand pointing straight in from in front of the safe, nearly
+        away from the robot here, puts its wrist over the robot's base. A skewed hand's 21 cm width
+        reaches sideways into the safe, so the notes are put down off the centre line, away from
+        the side its wide end points to."""
         safe = self.safe.pose.sp
         inward = safe.to_transformation_matrix()[:3, 0]
-        # the inward axis's angle from the robot base's line of sight to the interior, in [-pi, pi)
-        sight = azimuth((safe * sapien.Pose(p=[SAFE.interior_centre_x, 0.0, 0.0])).p)
-        off = nearest_equivalent(np.arctan2(inward[1], inward[0]) - sight, 0.0, 2 * np.pi)
-        skew = float(np.clip((OFF_RADIAL if off >= 0 else -OFF_RADIAL) - off, -MAX_SKEW, MAX_SKEW))
+        skew = SKEW
         heading = about_z(skew).to_transformation_matrix()[:3, :3] @ inward
         half_depth = MONEY_SIZE[0] / 2 * np.cos(skew) + MONEY_SIZE[1] / 2 * abs(np.sin(skew))   # along the safe's x
         centre = safe * sapien.Pose(p=[SAFE.front_x + DROP_INSIDE + half_depth, HAND_CLEARING * np.sin(skew),
@@ -130,20 +136,25 @@ class PutMoneyInSafe(RLBenchEnv):
         up = np.array([0.0, 0.0, 1.0])
         money = self.money.pose.sp
         length = money.to_transformation_matrix()[:3, 0]
-        # Of the notes' two ends, approach the one that has the hand pointing away from the robot.
-        along = length if length[:2] @ (money.p[:2] - np.asarray(ROBOT_BASE[:2])) >= 0 else -length
+        # Of the notes' two ends, grip the one towards the safe's front and its right (-y), the hand
+        # pointing along the notes into the quadrant between the safe's inward (+x) and door (+y) axes.
+        diagonal = self.safe.pose.sp.to_transformation_matrix()[:3, :2].sum(axis=1)
+        along = length if length @ diagonal >= 0 else -length
         reach = MONEY_SIZE[0] / 2 - GRIP_FROM_END
         grasp = pitched_grasp(money.p - reach * along + GRIP_ABOVE_CENTRE * up, along, PITCH)
         approach = grasp.to_transformation_matrix()[:3, 2]
-        yield Waypoint(sapien.Pose(grasp.p - PRE_GRASP * approach, grasp.q), gripper=1.0, name="pre_grasp")
-        yield Waypoint(grasp, gripper=0.0, ignore_collisions=True, linear=True, name="grasp")
-        yield Waypoint(sapien.Pose(grasp.p + LIFT * up, grasp.q), ignore_collisions=True, linear=True, name="lift")
+        notes, safe = self.money.name, self.safe.name
+        yield Waypoint(sapien.Pose(grasp.p - PRE_GRASP * approach, grasp.q), gripper=1.0, name="pre_grasp",
+                       anchor=notes)
+        yield Waypoint(grasp, gripper=0.0, ignore_collisions=True, linear=True, name="grasp", anchor=notes)
+        yield Waypoint(sapien.Pose(grasp.p + LIFT * up, grasp.q), ignore_collisions=True, linear=True, name="lift",
+                       anchor=notes)
 
         heading, drop_centre, back_off = self._put_in()
         drop = drop_centre - reach * heading + GRIP_ABOVE_CENTRE * up
         put = pitched_grasp(drop, heading, PITCH)
         in_front = drop - back_off * heading + IN_FRONT_RAISE * up
         transit = np.array([in_front[0], in_front[1], self.task_pose.p[2] + TRANSIT_Z])
-        yield Waypoint(sapien.Pose(transit, put.q), linear=True, name="transit")
-        yield Waypoint(sapien.Pose(in_front, put.q), linear=True, name="in_front_of_shelf")
-        yield Waypoint(put, gripper=1.0, ignore_collisions=True, linear=True, name="on_shelf")
+        yield Waypoint(sapien.Pose(transit, put.q), linear=True, name="transit", anchor=safe)
+        yield Waypoint(sapien.Pose(in_front, put.q), linear=True, name="in_front_of_shelf", anchor=safe)
+        yield Waypoint(put, gripper=1.0, ignore_collisions=True, linear=True, name="on_shelf", anchor=safe)

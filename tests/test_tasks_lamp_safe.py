@@ -6,6 +6,7 @@ Determinism, idle success and expert success of every registered task: test_envs
 import numpy as np
 import pytest
 import sapien
+from conftest import assert_rigid_in_anchor_frames
 
 from polarnet_ms.sim.lamp_and_safe import BULB, HOLDER, LAMP, MONEY_SIZE, SAFE, pitched_grasp
 from polarnet_ms.sim.poses import task_local
@@ -139,3 +140,13 @@ def test_money_lies_on_the_safe_at_reset(make_env):
         assert abs(on_top.p[2] - (SAFE.height + MONEY_SIZE[2] / 2)) < 2e-3
         assert abs(on_top.p[0]) < 0.12 and abs(on_top.p[1]) < 0.155
         assert not base.success_condition()
+
+
+def test_money_waypoints_are_fixed_in_the_notes_and_the_safe_frames(make_env):
+    """The grasp is one pose in the notes' frame and the put-in one pose in the safe's, whatever the
+    placement and the notes' yaw on the safe: one mode per variation."""
+    env = make_env("put_money_in_safe")
+    for v in range(3):
+        assert_rigid_in_anchor_frames(env, v, seeds=range(4))
+        anchors = {wp.name: wp.anchor for wp in env.unwrapped.expert()}
+        assert anchors["grasp"] == "dollar_stack" and anchors["on_shelf"] == "safe_body"
