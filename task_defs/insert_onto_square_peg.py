@@ -17,8 +17,18 @@ straddling it and closing on two opposite outer faces, fingertips 3 mm above the
 turned square to it; down to 0.129 m, the ring 2.35 cm below the pillar's top, open
 (ignore_collisions, linear). Each carry pose comes from the ring's pose in the hand just before
 the move. The fingers close across the pair of faces whose normal is nearer the task's x (the
-20 cm wide hand then stays clear of the pillars), the hand turned either way round, whichever
-keeps the wrist joint nearer its centre over the turn to the pillar.
+20 cm wide hand then stays clear of the pillars), the hand's x axis along the task's -y (towards
+the pillars).
+
+Frames: the three ring poses are fixed in the ring's frame (anchor ``square_ring``) and the two
+over the pillar in the target pillar's (``square_base_pillar<k>``, given the ring's pose in the
+hand). The face pair follows the layout (the base's long axis), so it switches by pi/2 only where
+the ring lies 45 deg from the task's axes (its four-fold symmetry, unavoidable); of the two hands
+pi apart that close on that pair, always the one with its x axis towards the pillars (an earlier
+rule chose by the wrist's joint centre, i.e. by the direction from the robot, and flipped between
+neighbouring scenes). Over the pillar the hand's yaw is then the pillar's turned -pi/2, every time.
+Placements where that hand takes the wrist within 0.15 rad of a joint limit at the grasp or over
+the turn to the pillar are re-drawn by the reset's reachability check (its joint margin).
 
 Deviations: heights are our TCP's (the finger pads' centre), not RLBench's tip. RLBench attaches
 the ring to the hand; here it is held by friction, so the grasp ignores collisions (the
@@ -35,7 +45,7 @@ from polarnet_ms.sim.builders import set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn
 from polarnet_ms.sim.poses import nearest_equivalent, raised, task_local, yaw_of, yaw_pose
-from polarnet_ms.sim.shapes import PEG, RING, build_peg_base, build_square_ring, carry_held, carry_wrist_yaw
+from polarnet_ms.sim.shapes import PEG, RING, build_peg_base, build_square_ring, carry_held
 from polarnet_ms.sim.spawn import SpawnBoundary
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
@@ -54,6 +64,7 @@ class InsertOntoSquarePeg(RLBenchEnv):
     task_name = "insert_onto_square_peg"
     variation_count = 20
     task_bounds = ((-0.20, 0.20), (-0.125, 0.20))  # the base and the ring's boundary
+    feasibility_joint_margin = 0.15  # rad: the carried ring's poses are predicted at reset
 
     def load_task(self):
         self.base, self.pillars = build_peg_base(self.scene, "square_base")
@@ -91,19 +102,21 @@ class InsertOntoSquarePeg(RLBenchEnv):
         ring = self.ring.pose.sp
         pillar = task_local(self.task_pose, (PEG.pillar_x[self.target], BASE_Y, 0.0))
         target_yaw = nearest_equivalent(yaw_of(pillar), yaw_of(ring), np.pi / 2)  # square to the pillar
-        turn = target_yaw - yaw_of(ring)
         # TOP_DOWN closes the fingers along the hand's y: across the ring's x or its y faces, the pair
         # whose normal is nearer the task's x, so that the 20 cm wide hand stays clear of the pillars.
         closing = nearest_equivalent(yaw_of(ring), yaw_of(self.task_pose), np.pi / 2)
-        yaw, _ = carry_wrist_yaw(closing - np.pi / 2, ring.p, pillar.p, turn)
+        # Of the two hands closing so (pi apart), the one whose x axis points along the task's -y
+        # (from the ring's side of the base towards the pillars; yaw_pose(p, yaw) * TOP_DOWN has it along yaw).
+        yaw = closing - np.pi / 2
         grasp = yaw_pose([ring.p[0], ring.p[1], self.task_pose.p[2] + GRASP_Z], yaw) * TOP_DOWN
-        yield Waypoint(raised(grasp, ABOVE), gripper=1.0, name="above_ring")
-        yield Waypoint(grasp, gripper=0.0, ignore_collisions=True, name="grasp")
-        yield Waypoint(raised(grasp, LIFT_Z - GRASP_Z), ignore_collisions=True, name="lift")
+        ring_name, pillar_name = self.ring.name, self.pillars[self.target].name
+        yield Waypoint(raised(grasp, ABOVE), gripper=1.0, name="above_ring", anchor=ring_name)
+        yield Waypoint(grasp, gripper=0.0, ignore_collisions=True, name="grasp", anchor=ring_name)
+        yield Waypoint(raised(grasp, LIFT_Z - GRASP_Z), ignore_collisions=True, name="lift", anchor=ring_name)
         # The ring's frame over the pillar when the TCP would be at task height tcp_z with the planned grasp.
         over = lambda tcp_z: [*pillar.p[:2], self.task_pose.p[2] + tcp_z - GRASP_Z + RING.height / 2]  # noqa: E731
         yield Waypoint(carry_held(self.agent, self.ring, grasp, ring, over(ABOVE_PILLAR_Z), target_yaw),
-                       name="above_pillar")
+                       name="above_pillar", anchor=pillar_name)
         yield Waypoint(carry_held(self.agent, self.ring, grasp, ring, over(RELEASE_Z), target_yaw), gripper=1.0,
-                       ignore_collisions=True, linear=True, name="release")
+                       ignore_collisions=True, linear=True, name="release", anchor=pillar_name)
 

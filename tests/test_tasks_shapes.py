@@ -10,6 +10,7 @@ Determinism, idle success and expert success of every registered task: test_envs
 import numpy as np
 import pytest
 import sapien
+from conftest import assert_one_mode
 
 import task_defs.insert_onto_square_peg as peg_task
 import task_defs.place_shape_in_shape_sorter as sorter_task
@@ -251,3 +252,29 @@ def test_peg_success_needs_the_ring_round_the_target_pillar(make_env):
     assert not base.success_condition()
     _place(base.ring, task_local(base.task_pose, (x, peg_task.BASE_Y, 0.125)))            # high on the pillar
     assert not base.success_condition()
+
+
+def test_peg_grasp_follows_the_layout_and_the_carry_the_pillar(make_env):
+    """The grasp closes on the ring's face pair nearer the task's x with the TCP's x axis within 45 deg
+    of the task's -y (towards the pillars), never chosen by the robot's frame; the two poses over the
+    pillar are one pose in the target pillar's frame."""
+    env = make_env(PEG_ENV.task_name)
+    over = {}
+    for seed in range(10):
+        env.reset(seed=seed, options={"variation": seed % 20})
+        base = env.unwrapped
+        waypoints = {wp.name: wp for wp in base.expert()}
+        grasp = waypoints["grasp"]
+        assert grasp.anchor == base.ring.name
+        hand = grasp.pose.to_transformation_matrix()[:3, :3]
+        in_ring = (base.ring.pose.sp.inv() * grasp.pose).to_transformation_matrix()[:3, :3]
+        towards_pillars = -base.task_pose.to_transformation_matrix()[:3, 1]
+        assert hand[2, 2] < -0.999 and np.max(np.abs(in_ring[:2, 1])) > 0.999   # down, across two faces
+        assert hand[:, 0] @ towards_pillars >= np.cos(np.pi / 4) - 1e-3, seed
+        for name in ("above_pillar", "release"):
+            wp = waypoints[name]
+            assert wp.anchor == base.pillars[base.target].name
+            pillar = base.scene.actors[wp.anchor].pose.sp
+            over.setdefault(name, []).append(pillar.inv() * wp.pose)
+    for poses in over.values():
+        assert_one_mode(poses)
