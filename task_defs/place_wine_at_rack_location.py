@@ -24,11 +24,16 @@ episodes). The approach starts 7 cm (RLBench 5 cm) from the neck: a planned path
 close enough for the arm's tracking lag to knock the bottle over. RLBench tips the
 hand 15 deg, which puts the bottle's bottom rim level with the plates' tops: ours slopes 5 deg so
 the bottle clears them by 3.5 cm while it slides in, and it stops at y -0.08 (RLBench -0.05) in
-front of the slot so its bottom is clear of the rack. RLBench approaches the neck along the task's +x; the
-neck is round, so ours approaches along the line from the robot base to the neck turned 20 deg
-anticlockwise, where the arm's IK converges from its start (measured: 59 of 60 placements at
-15 deg, 35 of 60 along the task's +x); the bottle then lies in the hand the same way. The rack is
-our design at RLBench's slot positions and plate sizes (its visual meshes are not reused).
+front of the slot so its bottom is clear of the rack. RLBench approaches the neck along the task's
++x; ours along the task's +x turned 10 deg anticlockwise: over the yaws the footprint admits that
+keeps the approach 20-60 deg anticlockwise of the line from the robot base (pointing straight away
+from the robot, the arm's IK from its start can end on a twisted branch and swing the bottle). The
+rack is our design at RLBench's slot positions and plate sizes (its visual meshes are not reused).
+Frames: the three neck poses are fixed in the bottle's frame (anchor ``wine_bottle``; it stands
+unturned in the task frame) and the two at the slot in the rack's (``wine_rack``); no choice
+depends on the robot. An earlier rule turned the approach with the direction from the robot base
+(continuous, it could not flip); seeds 2000-2029 with a task-frame heading 9 deg clockwise of the
+task's +x (the mean of that rule) lost one to such a twisted grasp, 10 deg anticlockwise none.
 """
 
 import numpy as np
@@ -36,7 +41,7 @@ import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
-from polarnet_ms.sim.poses import about_x, azimuth, grasping, pose_from_matrix, task_local
+from polarnet_ms.sim.poses import about_x, grasping, pose_from_matrix, task_local, yaw_of
 from polarnet_ms.sim.shelves import BOTTLE, RACK, build_wine_bottle, build_wine_rack
 from polarnet_ms.sim.waypoints import Waypoint
 
@@ -58,15 +63,14 @@ def hand_along(approach, bottom) -> sapien.Pose:
 
 # In the task frame: approach down, tipped SLOPE towards -y, the bottle's bottom towards +y sloping down.
 INTO_SLOT = hand_along((0.0, -np.sin(SLOPE), -np.cos(SLOPE)), (0.0, np.cos(SLOPE), -np.sin(SLOPE)))
-# The side grasp's approach, horizontal: the direction from the robot base to the neck turned this
-# much anticlockwise (RLBench: the task's +x). From the arm's start, IK converged for 59 of 60
-# placements at 15 deg, 56 at 30 deg, 35 along the task's +x.
-APPROACH_TURN = np.deg2rad(20.0)
+# The side grasp's approach, horizontal: the task's +x turned this much anticlockwise (RLBench: the
+# task's +x), fixed in the rack's and the bottle's frame.
+APPROACH_TURN = np.deg2rad(10.0)
 
 
-def side_grasp(neck) -> sapien.Pose:
-    """World TCP rotation for a horizontal grasp of the neck at world ``neck`` (3,), bottom down."""
-    heading = azimuth(neck) + APPROACH_TURN
+def side_grasp(task_pose: sapien.Pose) -> sapien.Pose:
+    """World TCP rotation for a horizontal grasp of the standing bottle's neck, bottom down."""
+    heading = yaw_of(task_pose) + APPROACH_TURN
     return hand_along((np.cos(heading), np.sin(heading), 0.0), (0.0, 0.0, -1.0))
 
 
@@ -104,15 +108,19 @@ class PlaceWineAtRackLocation(RLBenchEnv):
 
     def expert(self):
         neck = (self.bottle.pose.sp * sapien.Pose(p=[0.0, 0.0, GRASP_Z])).p     # world (3,)
-        grasp = side_grasp(neck)
+        grasp = side_grasp(self.task_pose)
         approach = grasp.to_transformation_matrix()[:3, 2]
-        yield Waypoint(sapien.Pose(neck - APPROACH * approach, grasp.q), gripper=1.0, name="before_neck")
-        yield Waypoint(sapien.Pose(neck, grasp.q), gripper=0.0, name="grasp_neck")
-        yield Waypoint(sapien.Pose(neck + [0.0, 0.0, LIFT], grasp.q), ignore_collisions=True, name="lift")
+        bottle, rack = self.bottle.name, self.rack.name
+        yield Waypoint(sapien.Pose(neck - APPROACH * approach, grasp.q), gripper=1.0, name="before_neck",
+                       anchor=bottle)
+        yield Waypoint(sapien.Pose(neck, grasp.q), gripper=0.0, name="grasp_neck", anchor=bottle)
+        yield Waypoint(sapien.Pose(neck + [0.0, 0.0, LIFT], grasp.q), ignore_collisions=True, name="lift",
+                       anchor=bottle)
         x_slot = RACK.slot_x[self.variation]
-        yield Waypoint(task_local(self.task_pose, (x_slot, SLOT_FRONT_Y, SLOT_TCP_Z)) * INTO_SLOT, name="before_slot")
+        yield Waypoint(task_local(self.task_pose, (x_slot, SLOT_FRONT_Y, SLOT_TCP_Z)) * INTO_SLOT, name="before_slot",
+                       anchor=rack)
         yield Waypoint(task_local(self.task_pose, (x_slot, SLOT_IN_Y, self._slide_height())) * INTO_SLOT, gripper=1.0,
-                       ignore_collisions=True, name="into_slot")
+                       ignore_collisions=True, name="into_slot", anchor=rack)
 
     def _slide_height(self) -> float:
         """Task-frame TCP height for the slide that keeps the bottle's bottom at its planned height

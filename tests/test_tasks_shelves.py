@@ -6,6 +6,7 @@ Determinism, idle success and expert success of every registered task: test_envs
 import numpy as np
 import pytest
 import sapien
+from conftest import assert_rigid_in_anchor_frames
 
 from polarnet_ms.sim.poses import task_local, yaw_of
 from polarnet_ms.sim.shelves import BOTTLE, CUPBOARD, GROCERIES, RACK
@@ -80,6 +81,16 @@ def test_wine_bottle_neck_fits_the_gripper_and_slots_are_apart():
     # A bottle in one slot never reaches a neighbour's sensor (radius 0.02).
     assert np.all(gaps > BOTTLE.body_radius + 0.02 + 0.02)
     assert RACK.plate_top < RACK.slot_z - BOTTLE.body_radius + 0.01
+
+
+def test_wine_waypoints_are_fixed_in_the_bottle_and_the_rack_frames(make_env):
+    """The neck grasp is one pose in the bottle's frame and the slot poses one pose in the rack's,
+    whatever the placement (the approach no longer follows the line from the robot): one mode per variation."""
+    env = make_env("place_wine_at_rack_location")
+    for variation in range(3):
+        assert_rigid_in_anchor_frames(env, variation, seeds=range(4))
+        anchors = {wp.name: wp.anchor for wp in env.unwrapped.expert()}
+        assert anchors["grasp_neck"] == "wine_bottle" and anchors["into_slot"] == "wine_rack"
 
 
 def test_every_grocery_fits_between_the_open_fingers():
