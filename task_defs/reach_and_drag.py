@@ -30,6 +30,15 @@ a joint-space move swings the stick over the cube or presses it into the table. 
 collisions: our planner counts the held stick as part of the hand (RLBench's does not) and the
 stick must touch the cube to drag it. Grasp heights put the stick between the finger pads (our
 TCP), not at RLBench's tip.
+
+Frames: the three stick poses are fixed in the stick's frame (anchor ``stick``): of the two
+top-down grasps across it (pi apart), always the one with the TCP's x axis along the stick towards
+its lower end (an earlier rule took the one nearer world +x, which differed between the placements
+near yaw 0 and near pi). The next two are fixed in the cube's frame (``cube``) and the drag's end in
+the target square's (``target0``), given the stick's pose in the hand. The footprint admits yaws
+within ~12 deg of 0 and of pi (and ~1 deg of +-pi/2); near 0 the grasp has the wrist joint within
+0.8 rad of its centre, near pi 2.2-2.9 rad from it (its limit is 2.9). Placements it cannot reach
+within the joint margin above are re-drawn by the reset's reachability check.
 """
 
 import numpy as np
@@ -133,21 +142,23 @@ class ReachAndDrag(RLBenchEnv):
         along = stick.to_transformation_matrix()[:3, 0]            # towards the lower end
         point = stick.p - GRASP_FROM_CENTRE * along
         heading = along[:2] / np.linalg.norm(along[:2])
-        # Gripper down, fingers across the stick; of the two symmetric yaws, the hand's x nearer world +x.
-        hand_x = np.array([*heading, 0.0]) * (1.0 if heading[0] >= 0 else -1.0)
+        # Gripper down, fingers across the stick, the TCP's x axis along it towards its lower end.
+        hand_x = np.array([*heading, 0.0])
         down = np.column_stack([hand_x, np.cross([0.0, 0.0, -1.0], hand_x), [0.0, 0.0, -1.0]])
         grasp = pose_from_matrix(down, point)
         above = pose_from_matrix(down, [*point[:2], self.task_pose.p[2] + ABOVE_Z])
-        yield Waypoint(above, gripper=1.0, name="above_stick")
-        yield Waypoint(grasp, gripper=0.0, name="grasp")
-        yield Waypoint(above, ignore_collisions=True, name="lift")
+        stick_name, cube, target = self.stick.name, self.cube.name, self.squares[0].name
+        yield Waypoint(above, gripper=1.0, name="above_stick", anchor=stick_name)
+        yield Waypoint(grasp, gripper=0.0, name="grasp", anchor=stick_name)
+        yield Waypoint(above, ignore_collisions=True, name="lift", anchor=stick_name)
 
         # Each pose is computed from the stick's pose in the hand just before the move (it pivots
         # a little between the fingers when its end leaves the table).
-        yield Waypoint(self._holding(grasp, 0.0, RAISE), name="beside_cube")
-        yield Waypoint(self._holding(grasp, 0.0, 0.0), linear=True, name="lower_stick")
+        yield Waypoint(self._holding(grasp, 0.0, RAISE), name="beside_cube", anchor=cube)
+        yield Waypoint(self._holding(grasp, 0.0, 0.0), linear=True, name="lower_stick", anchor=cube)
         shift = SQUARES[0][0] + DRAG_END_BEYOND_TARGET - self._stick_end()[0]
-        yield Waypoint(self._holding(grasp, shift, 0.0), ignore_collisions=True, linear=True, name="drag")
+        yield Waypoint(self._holding(grasp, shift, 0.0), ignore_collisions=True, linear=True, name="drag",
+                       anchor=target)
 
     def _stick_end(self) -> np.ndarray:
         """Task-frame point for the stick's far end before the drag: FACE_CLEARANCE beyond the

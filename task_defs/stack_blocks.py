@@ -13,11 +13,25 @@ Success: at least ``count`` target-coloured blocks touch a 1 x 1 cm column on th
 Expert, per block k = 0..count-1 (6 waypoints, the last skipped for the last block): 10 cm above
 the block, gripper down along its faces; at the block, close (ignore_collisions); lift to 20 cm
 above it (ignore_collisions); above the platform at 15.5 + 6k cm; 5 cm lower, open
-(ignore_collisions); back up.
+(ignore_collisions); back up, 15 cm above the release (RLBench: 5 cm, the pose above the platform).
 
 Port choices: the blocks are gripped between the finger pads' centres (our TCP), so RLBench's
 tip heights are TCP heights here. RLBench re-chooses a plane on every sampling try; we choose one
 by area and try it, re-choosing while its spot search fails.
+Frames: each block's three poses are fixed in that block's frame (anchor ``stack_blocks_target<k>``),
+chosen by the visible layout (:func:`grasp_yaw`): of its four face directions, the TCP's x axis
+takes the one nearest the direction from the block to the platform. It switches by pi/2 where that
+direction lies 45 deg from two faces (the cube's symmetry). The platform poses are fixed in the
+platform's frame (``stack_blocks_target_plane``): of its four faces, the one nearest the hand's
+grasp yaw (the block turns at most 45 deg in the hand's carry; the same switch, for the square
+platform). An earlier rule then turned the grasp by pi into world yaws [-pi/2, pi/2), which flipped
+between neighbouring scenes. The whole layout is symmetric under a half turn (and the task is
+placed near yaw 0 or pi), so no rule in the task's own frame would be visible. With grasps all
+round, the hand's turn from one block's release to the next grasp sometimes passes the wrist's
+limit, so a straight move is impossible and the arm swings in joint space: the higher back-up
+keeps that swing clear of the stack (the pose-only expert, unchecked: 24 of 25 with it, 21 without;
+pointing the TCP's x away from the platform instead, 20 with it). Placements whose poses are out of
+reach are re-drawn by the reset's reachability check.
 Grasping: RLBench attaches the grasped object to the gripper when the fingers close on it; here the
 fingers hold it by friction alone (a real grasp, which can slip), as in every task of this suite.
 """
@@ -43,6 +57,7 @@ PLANE_TRIES = 40
 COLUMN_EDGE, COLUMN_Z0, COLUMN_HEIGHT = 0.01, 0.025, 0.20
 ABOVE, LIFT = 0.10, 0.20              # above the block before the grasp / after it
 RELEASE_Z, LEVEL_STEP, DROP = 0.155, 0.06, 0.05  # RLBench: platform_z + 0.08 + 0.06 k + 0.05, then 5 cm lower
+BACK_UP = 0.10                        # the hand backs up this much higher than it came (RLBench: 0)
 
 
 def target_spec(variation: int) -> tuple[int, int]:
@@ -51,12 +66,13 @@ def target_spec(variation: int) -> tuple[int, int]:
 
 
 def grasp_yaw(block_yaw: float, towards_platform: float) -> float:
-    """Hand yaw for a top-down grasp of a cube (fingers along one of its faces' normals): of the
-    two face axes, the one that points the hand's x at the platform, so the hand's width (along
-    the fingers) stays clear of the stack; of its two directions, the one in [-pi/2, pi/2), near
-    the wrist's rest (hand x along world x)."""
-    along = nearest_equivalent(block_yaw, towards_platform)
-    return nearest_equivalent(along, 0.0, np.pi)
+    """Yaw of a top-down grasp of a cube (``yaw_pose(p, yaw) * TOP_DOWN``: the TCP's x axis points
+    along yaw, the fingers close across it, along a pair of faces' normals): of the cube's four face
+    directions, the one nearest ``towards_platform``, the direction from the block to the platform
+    (within 45 deg of it). The TCP's x axis then points at the platform and the hand's width (along
+    the fingers) stays clear of the stack. The choice switches by pi/2 where that direction lies 45
+    deg from both nearest faces (the cube's symmetry, unavoidable)."""
+    return nearest_equivalent(block_yaw, towards_platform)
 
 
 @register_task("StackBlocks-v1")
@@ -114,18 +130,20 @@ class StackBlocks(RLBenchEnv):
 
     def expert(self):
         task_yaw = yaw_of(self.task_pose)
+        platform = self.platform.name
         for k, block in enumerate(self.targets[: self.count]):
             pose = block.pose.sp
             to_platform = self.task_pose.p[:2] - pose.p[:2]
             hand_yaw = grasp_yaw(yaw_of(pose), float(np.arctan2(to_platform[1], to_platform[0])))
             grasp = yaw_pose(pose.p, hand_yaw) * TOP_DOWN
-            yield Waypoint(raised(grasp, ABOVE), name="above_block")
-            yield Waypoint(grasp, gripper=0.0, ignore_collisions=True, name="grasp")
-            yield Waypoint(raised(grasp, LIFT), ignore_collisions=True, name="lift")
+            yield Waypoint(raised(grasp, ABOVE), name="above_block", anchor=block.name)
+            yield Waypoint(grasp, gripper=0.0, ignore_collisions=True, name="grasp", anchor=block.name)
+            yield Waypoint(raised(grasp, LIFT), ignore_collisions=True, name="lift", anchor=block.name)
             place_yaw = nearest_equivalent(task_yaw, hand_yaw)  # the block's faces along the platform's
             above = task_local(self.task_pose, (0.0, 0.0, RELEASE_Z + LEVEL_STEP * k),
                                place_yaw - task_yaw) * TOP_DOWN
-            yield Waypoint(above, name="above_platform")
-            yield Waypoint(raised(above, -DROP), gripper=1.0, ignore_collisions=True, name="release")
+            yield Waypoint(above, name="above_platform", anchor=platform)
+            yield Waypoint(raised(above, -DROP), gripper=1.0, ignore_collisions=True, name="release",
+                           anchor=platform)
             if k < self.count - 1:
-                yield Waypoint(above, name="back_up")
+                yield Waypoint(raised(above, BACK_UP), name="back_up", anchor=platform)

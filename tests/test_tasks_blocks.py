@@ -118,6 +118,16 @@ def test_reach_and_drag_square_colours_follow_the_distractor_table(make_env):
         assert [_rgb(square) for square in env.unwrapped.squares] == [rgb_of[n] for n in names], v
 
 
+def test_reach_and_drag_waypoints_are_fixed_in_the_stick_cube_and_target_frames(make_env):
+    """The grasp is one pose in the stick's frame and the carry one path in the cube's and the target's,
+    near yaw 0 and near pi alike (seeds 0-5 have both): one mode per variation."""
+    env = make_env("reach_and_drag")
+    for variation, seeds in ((0, range(6)), (7, range(3))):
+        assert_rigid_in_anchor_frames(env, variation, seeds=seeds)
+        anchors = [wp.anchor for wp in env.unwrapped.expert()]
+        assert anchors == ["stick"] * 3 + ["cube"] * 2 + ["target0"]
+
+
 # ----- stack_blocks -------------------------------------------------------------------------------
 def test_stack_blocks_instructions_verbatim():
     cls = stack_blocks.StackBlocks
@@ -159,3 +169,23 @@ def test_stack_blocks_success_counts_target_blocks_in_the_column(make_env):
     assert not base.success_condition()   # only 2 of the 3 needed are target-coloured
     stack(base.targets[1:4])
     assert base.success_condition()
+
+
+def test_stack_blocks_grasp_is_fixed_by_the_direction_to_the_platform(make_env):
+    """Each grasp is anchored on its block, closes on a pair of its faces, and has the TCP's x axis
+    within 45 deg of the direction from the block to the platform: one mode in the layout (never
+    chosen by the world's or the robot's frame)."""
+    env = make_env("stack_blocks")
+    for seed in range(10):
+        env.reset(seed=seed, options={"variation": 3 * seed + 2})  # 4 blocks each
+        base = env.unwrapped
+        grasps = [wp for wp in base.expert() if wp.name == "grasp"]
+        assert [wp.anchor for wp in grasps] == [block.name for block in base.targets]
+        for wp, block in zip(grasps, base.targets):
+            hand = wp.pose.to_transformation_matrix()[:3, :3]
+            in_block = (block.pose.sp.inv() * wp.pose).to_transformation_matrix()[:3, :3]
+            assert hand[2, 2] < -0.999                               # pointing down
+            assert np.max(np.abs(in_block[:2, 1])) > 0.999           # fingers close along a face normal
+            to_platform = base.platform.pose.sp.p[:2] - block.pose.sp.p[:2]
+            cos = hand[:2, 0] @ to_platform / np.linalg.norm(to_platform)
+            assert cos >= np.cos(np.pi / 4) - 1e-3, (seed, block.name)
