@@ -16,23 +16,26 @@ with blunted tips, 3.5 cm thick (yellow), and a 6 x 4 cm crescent moon, 3.5 cm t
 2.2 cm flat at the bottom of its bite (light green).
 Success: the shape overlaps a 0.16 x 0.16 m box under the sorter's centre, from the table up
 0.10 m, i.e. it is inside the sorter (RLBench: no NothingGrasped).
-Expert (5 waypoints, RLBench's): 7.5 cm above the grasp; straight down to the grasp, top-down with
-the fingers across the shape 1.2 cm below its top, close (ignore_collisions); straight up until the
-TCP is 6.4 cm above the plate (ignore_collisions) (these three rigid in the shape's frame, anchor:
-the shape); a straight move to 5 cm above the drop pose; straight down to the drop pose, the shape
-turned to its hole (modulo its symmetry) with its bottom 8 mm into the hole (the arm stops ~3 mm
-short), open (ignore_collisions) (these two rigid in the sorter's frame, anchor ``shape_sorter``;
-the TCP from the shape's pose in the hand just before the move). Every move after the first is a
-straight line (``linear``), so the reset's reachability check follows the path the arm takes. Grasp rule: each shape has one grasp across it (its first grip axis: between
+Expert (5 waypoints, RLBench's): 7.5 cm above the grasp; straight down (linear) to the grasp,
+top-down with the fingers across the shape 1.2 cm below its top, close (ignore_collisions); straight
+up (linear) until the TCP is 6.4 cm above the plate (ignore_collisions) (these three rigid in the
+shape's frame, anchor: the shape); 5 cm above the drop pose; straight down (linear) to the drop
+pose, the shape turned to its hole (modulo its symmetry) with its bottom 8 mm into the hole (the
+arm stops ~3 mm short), open (ignore_collisions) (these two rigid in the sorter's frame, anchor
+``shape_sorter``; the TCP from the shape's pose in the hand just before the move). The carry to
+above the hole is planned in joint space: as a straight line it had no continuous IK from where
+the arm's first, planned move had left it in 3 of 100 demos, although the reset's check found one
+from its own IK solution. Grasp rule: each shape has one grasp across it (its first grip axis: between
 faces for the cube; vertex to opposite side for the prism; tip against opposite tip for the star;
 across the cylinder; from the moon's back into its bite), fingers in a fixed order, so the drop
 is one TCP pose in the sorter's frame. Of the grasps the shape's symmetry makes look the same
 (the cube's 4, the prism's 3, the star's 5, the cylinder's 24; the moon has one), the expert takes
 the one that needs the smallest turn to put the shape in its hole (at most half its symmetry
-period; up to pi for the moon). A placement whose waypoints the arm cannot reach on those lines
-within 0.15 rad of its joint limits (the wrist past its limit over the turn, most often with the
-moon; ~15 % of first placements) is re-drawn at reset by the base class: near a limit the arm
-strayed 7 mm off the straight drop and the shape tilted out of the fingers on the plate's edge.
+period; up to pi for the moon). A placement whose waypoints the arm cannot reach within 0.15 rad
+of its joint limits (the wrist past its limit over the turn, most often with the moon; ~15 % of
+first placements) is re-drawn at reset by the base class. Remaining failures (4 of seeds
+2000-2099): the moon (3) or the star (1), over its hole, jams or tilts on the plate's edge as it
+goes in or as the fingers open (the arm lags its straight drop by up to 5 mm, the holes leave 2).
 Deviations: the cylinder is 4.75 cm across (RLBench 4.55 cm) so that it cannot pass the cube's
 hole, which a 2 mm clearance would otherwise allow; RLBench's cylinder starts tilted and falls
 during the settling steps, ours stands upright. The star's tips and the moon's bite are flattened
@@ -189,5 +192,5 @@ class PlaceShapeInShapeSorter(RLBenchEnv):
         # pose in the hand (measured once held).
         drop_at = [*hole.p[:2], self.task_pose.p[2] + SORTER.top - DROP_DEPTH + spec.height / 2]
         drop = lambda: carry_held(self.agent, shape, grasp, pose, drop_at, target_yaw)  # noqa: E731
-        yield Waypoint(raised(drop(), ABOVE_HOLE), linear=True, name="above_hole", anchor=self.sorter.name)
+        yield Waypoint(raised(drop(), ABOVE_HOLE), name="above_hole", anchor=self.sorter.name)
         yield Waypoint(drop(), gripper=1.0, ignore_collisions=True, linear=True, name="drop", anchor=self.sorter.name)
