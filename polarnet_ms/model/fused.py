@@ -31,7 +31,7 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
-BLOCK_BYTES = 4 << 20   # one block of y' (rows x C in the compute dtype): well inside the L3 cache
+BLOCK_BYTES = 8 << 20   # one block of y' (rows x C, compute dtype): its working set (~2x) inside the L3 cache
 
 
 def _compute_dtype(t: torch.Tensor) -> torch.dtype:
@@ -95,7 +95,8 @@ class _SAChain(torch.autograd.Function):
             blocks = [(s * k, min(r, s + step) * k) for s in range(0, r, step)]
 
             def first(a, b):                                                            # h1 rows a:b
-                return torch.index_select(pf_, 0, gidx[a:b]).addmm_(dp_[a:b], wdp_t)
+                h1 = torch.index_select(pf_, 0, gidx[a:b])
+                return torch.addmm(h1, dp_[a:b], wdp_t, out=h1)                          # (addmm_ escapes the FLOP counter)
 
             mom = _Moments(mid, sd, dev)
             for a, b in blocks:
@@ -153,7 +154,8 @@ class _SAChain(torch.autograd.Function):
             a1d, c1d, a0d, c0d = a1.to(dt), c1.to(dt), a0.to(dt), c0.to(dt)
 
             def first(a, b):
-                return torch.index_select(pf_, 0, gidx[a:b]).addmm_(dp_[a:b], wdp_t)
+                h1 = torch.index_select(pf_, 0, gidx[a:b])
+                return torch.addmm(h1, dp_[a:b], wdp_t, out=h1)                          # (addmm_ escapes the FLOP counter)
 
             # the tail: dy' = u + c0t + c1t (y' - mean'), then dW1' and dh; dz0 = dh through the ReLU
             ga = g * gt.abs().to(sd)
