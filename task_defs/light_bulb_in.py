@@ -5,7 +5,10 @@ is ``bulb_holder{index % 2}`` with its bulb.
 Randomisation: both stands are sampled on a 0.333 x 0.298 m boundary centred at (0, 0.255) (min
 distance 0.01 m; round, so placed by their axis-aligned square footprint with the yaw, +-pi,
 drawn apart), each carrying its bulb; the other stand gets a colour drawn uniformly
-from the 19 other indices; whole-task yaw +-pi.
+from the 19 other indices; whole-task yaw +-pi. The lamp and the bulbs are round, so the lamp's
+frame is then turned about its axis (the scene is unchanged) to point its x axis from the target's
+stand to the lamp, as the layout shows it, and the target bulb is turned to match (half a glass face
+behind that line, so that the hand below pinches a pair of its faces).
 Scene: a static lamp at (0.033, 0.002): a 9.4 cm foot, a stem and a socket cup whose tube (3.3 cm
 wide, 4 mm wider than a bulb's base) runs from its floor 0.281 m above the table to its rim at
 0.317 m; two static stands (9.9 cm wide, 2.2 cm tall, a 4 mm collar round the base's seat); two
@@ -14,10 +17,15 @@ Success: nothing grasped AND the target bulb overlaps RLBench's ``success`` sens
 socket (a 2 x 2 cm box from 0.279 to 0.314 m above the table): the bulb stands in the socket; one
 resting on the rim (base at 0.317 m) does not count.
 Expert (7 waypoints, RLBench's): 0.151 m above the glass, open; straight down to the glass, close
-(linear, ignore_collisions); lift over the stands' boundary centre (linear, ignore_collisions); above the lamp;
-lower (ignore_collisions); a straight descent into the socket turning 166 deg clockwise seen from
-above (the screw; linear, ignore_collisions), open; back up. Lift, above-lamp and retreat put the
-TCP 0.165 m above its seated height (task z 0.518), the screw starts 0.13 m above it.
+(ignore_collisions); straight up (ignore_collisions); above the lamp; lower (ignore_collisions); a
+straight descent into the socket turning 166 deg clockwise seen from above (the screw;
+ignore_collisions), open; back up (ignore_collisions). Lift, above-lamp and retreat put the TCP
+0.165 m above its seated height (task z 0.518), the screw starts 0.13 m above it. The first three
+are rigid in the target bulb's frame (anchor ``bulb_phys0`` / ``bulb_phys1``), the rest in the lamp's
+(anchor ``lamp_base``): the hand's +x (the wrist camera's side) points from the target's stand to
+the lamp in every scene. Every move is a straight Cartesian line (``linear``), as the reset checks
+it; a placement where one has no continuous IK is re-drawn: about 3 placements in 4, as the wrist's
+last joint (332 deg of travel) must fit the 166 deg screw and the turn from the start pose.
 Deviations: no thread: the socket is a plain tube, so the "screw" is the hand's 166 deg turn while
 the bulb slides down into it (as close_jar twists its lid); the bulb seats by gravity and the
 success rule is RLBench's. RLBench's heights (lift/above 0.421, lower 0.384, screw 0.348) are
@@ -25,18 +33,18 @@ raised: our straight-line planner takes 1 cm steps of at most 0.25 rad, so a 166
 >= 12 cm of descent, and a joint-space move to the turned pose jumps to another arm branch (the
 IK's nearest solution) and swings the bulb. The glass is a 16-sided ball with a vertical equator
 band so the flat finger pads pinch it at its centre (RLBench: 1 cm above; it attaches the bulb
-instead); the hand yaw is chosen among the band's equivalent pinches to centre the wrist joint
-over the turn. The screw ignores collisions (our planner counts the held bulb as part of the hand). The grasp
-and the lift are straight lines: a joint-space descent bows sideways and the open fingers (6 mm
-clear of the glass on each side) knock the bulb over; a joint-space lift drags the base sideways
-against the stand's collar, which tilts the bulb in the pinch.
-Known expert failure (~5 % of seeds): with the target stand next to the lamp and the lamp between
-it and the robot, the forearm meets the lamp during the grasp descent (collisions ignored there,
-as in RLBench; the reset only checks reachability).
+instead). The screw ignores collisions (our planner counts the held bulb as part of the hand), and
+so does the retreat (the open fingers stay 6 mm from the glass, inside the planner's 1 cm
+clearance). The grasp and the lift must be straight lines: a joint-space descent bows sideways and
+the open fingers (6 mm clear of the glass on each side) knock the bulb over; a joint-space lift
+drags the base sideways against the stand's collar, which tilts the bulb in the pinch. RLBench
+lifts over the stands' boundary centre; ours lifts straight up, in the bulb's frame.
+Known expert failure: with the target stand next to the lamp and the lamp between it and the
+robot, the forearm can meet the lamp during the grasp descent (collisions ignored there, as in
+RLBench); 5 % of seeds 2000-2099 with the wrist-centred hand, none since the hand follows the layout.
 """
 
 import numpy as np
-import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.blocks import sensor_box
@@ -44,7 +52,7 @@ from polarnet_ms.sim.builders import set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped
 from polarnet_ms.sim.lamp_and_safe import BULB, HOLDER, LAMP, build_bulb, build_holder, build_lamp
-from polarnet_ms.sim.poses import task_local, wrist_centred_yaw, yaw_of, yaw_pose
+from polarnet_ms.sim.poses import about_z, task_local
 from polarnet_ms.sim.spawn import SpawnBoundary
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
@@ -59,6 +67,11 @@ ABOVE_GLASS = 0.151
 SCREW_FROM = 0.13               # where the screw starts (the base 9.5 cm over the rim)
 HIGH = 0.165                    # lift, above the lamp and retreat
 SEAT_GAP = 0.002                # the screw stops this much above the seated pose: the bulb drops onto the floor
+# The hand's yaw in the lamp's frame, whose x axis points from the target's stand to the lamp: TOP_DOWN
+# turned by pi puts the hand's +x (the wrist camera's side) toward the lamp. The target bulb is turned
+# half a glass face behind that line, so the same hand pinches a pair of its faces.
+HAND_YAW = np.pi
+GRASP_YAW = HAND_YAW + BULB.face_period / 2     # the hand's yaw in the target bulb's frame
 
 
 @register_task("LightBulbIn-v1")
@@ -86,14 +99,21 @@ class LightBulbIn(RLBenchEnv):
         other = int(rng.choice([k for k in range(len(COLORS)) if k != variation]))
         set_color(self.holders[variation % 2], COLORS[variation][1])
         set_color(self.holders[1 - variation % 2], COLORS[other][1])
-        self.lamp.set_pose(task_local(self.task_pose, (*LAMP_XY, 0.0)))
         boundary = SpawnBoundary(centre=BOUNDARY_CENTRE, half_size=BOUNDARY_HALF)
-        for holder, bulb in zip(self.holders, self.bulbs):
+        stands = []
+        for holder in self.holders:
             # A round stand: its footprint is the same square at any yaw, so the yaw is drawn apart.
             xy, _ = boundary.sample(rng, (HOLDER.radius, HOLDER.radius), yaw_range=(0.0, 0.0), min_distance=0.01)
-            yaw = rng.uniform(-np.pi, np.pi)
+            stands.append((xy, rng.uniform(-np.pi, np.pi)))
+        # The lamp and the bulbs are round: the lamp's frame is turned (the scene is the same) to point its x
+        # axis from the target's stand to the lamp, as the layout shows it, and the target bulb to match.
+        towards = np.asarray(LAMP_XY) - stands[variation % 2][0]
+        facing = float(np.arctan2(towards[1], towards[0]))
+        self.lamp.set_pose(task_local(self.task_pose, (*LAMP_XY, 0.0), facing))
+        for holder, bulb, (xy, yaw) in zip(self.holders, self.bulbs, stands):
             holder.set_pose(task_local(self.task_pose, (*xy, 0.0), yaw))
-            bulb.set_pose(task_local(self.task_pose, (*xy, HOLDER.floor), yaw))
+            bulb_yaw = facing + HAND_YAW - GRASP_YAW if bulb is self.target else yaw
+            bulb.set_pose(task_local(self.task_pose, (*xy, HOLDER.floor), bulb_yaw))
             bulb.set_linear_velocity(np.zeros(3))
             bulb.set_angular_velocity(np.zeros(3))
         socket = sensor_box(self.task_pose, LAMP_XY, (SENSOR_EDGE, SENSOR_EDGE), SENSOR_Z0, SENSOR_HEIGHT)
@@ -103,22 +123,24 @@ class LightBulbIn(RLBenchEnv):
         return list(self.bulbs)
 
     def expert(self):
-        up = np.array([0.0, 0.0, 1.0])
-        bulb = self.target.pose.sp
-        lamp = task_local(self.task_pose, (*LAMP_XY, 0.0)).p
-        # Fingers close across a pair of the glass band's faces (normals midway between its vertices).
-        yaw = wrist_centred_yaw(yaw_of(bulb) + BULB.face_period / 2, lamp, TWIST, period=BULB.face_period)
-        down = (yaw_pose([0, 0, 0], yaw) * TOP_DOWN).q
-        screwed = (yaw_pose([0, 0, 0], yaw + TWIST) * TOP_DOWN).q
-        glass = bulb.p + BULB.glass_centre * up
-        seated = lamp + (LAMP.socket_floor + BULB.glass_centre) * up    # TCP with the base on the socket floor
-        yield Waypoint(sapien.Pose(glass + ABOVE_GLASS * up, down), gripper=1.0, name="above_bulb")
-        yield Waypoint(sapien.Pose(glass, down), gripper=0.0, ignore_collisions=True, linear=True, name="grasp_bulb")
-        lift = task_local(self.task_pose, (*BOUNDARY_CENTRE, 0.0)).p
-        yield Waypoint(sapien.Pose([*lift[:2], seated[2] + HIGH], down), ignore_collisions=True, linear=True,
-                       name="lift")
-        yield Waypoint(sapien.Pose(seated + HIGH * up, down), name="above_lamp")
-        yield Waypoint(sapien.Pose(seated + SCREW_FROM * up, down), ignore_collisions=True, name="lower")
-        yield Waypoint(sapien.Pose(seated + SEAT_GAP * up, screwed), gripper=1.0, ignore_collisions=True, linear=True,
-                       name="screw_in")
-        yield Waypoint(sapien.Pose(seated + HIGH * up, screwed), name="retreat")
+        bulb, lamp = self.target.pose.sp, self.lamp.pose.sp
+        bulb_name, lamp_name = self.target.name, self.lamp.name
+        seated = LAMP.socket_floor + BULB.glass_centre      # TCP height over the lamp's foot, the base on the floor
+
+        def at(frame, z, yaw, turn=0.0):
+            return frame * about_z(turn, [0.0, 0.0, z]) * about_z(yaw) * TOP_DOWN
+
+        on_bulb = dict(linear=True, anchor=bulb_name)
+        yield Waypoint(at(bulb, BULB.glass_centre + ABOVE_GLASS, GRASP_YAW), gripper=1.0, name="above_bulb",
+                       **on_bulb)
+        yield Waypoint(at(bulb, BULB.glass_centre, GRASP_YAW), gripper=0.0, ignore_collisions=True, name="grasp_bulb",
+                       **on_bulb)
+        # Straight up out of the stand, to the height of the moves over the lamp (the bulb stands on the stand's floor).
+        yield Waypoint(at(bulb, seated + HIGH - HOLDER.floor, GRASP_YAW), ignore_collisions=True, name="lift",
+                       **on_bulb)
+        on_lamp = dict(linear=True, anchor=lamp_name)
+        yield Waypoint(at(lamp, seated + HIGH, HAND_YAW), name="above_lamp", **on_lamp)
+        yield Waypoint(at(lamp, seated + SCREW_FROM, HAND_YAW), ignore_collisions=True, name="lower", **on_lamp)
+        yield Waypoint(at(lamp, seated + SEAT_GAP, HAND_YAW, TWIST), gripper=1.0, ignore_collisions=True,
+                       name="screw_in", **on_lamp)
+        yield Waypoint(at(lamp, seated + HIGH, HAND_YAW, TWIST), ignore_collisions=True, name="retreat", **on_lamp)

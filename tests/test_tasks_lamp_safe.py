@@ -94,6 +94,23 @@ def test_bulbs_stand_in_their_stands_at_reset(make_env):
             assert bulb.pose.sp.to_transformation_matrix()[2, 2] > 0.999   # upright
 
 
+@pytest.mark.parametrize("variation", [0, 1])   # the target is bulb_phys0, bulb_phys1
+def test_light_bulb_waypoints_are_rigid_in_the_bulb_and_lamp_frames(make_env, variation):
+    """Grasp and lift in the target bulb's frame, the moves over the lamp and the screw in the lamp's; the
+    round lamp's frame points from the target's stand to the lamp, and the hand pinches two glass faces."""
+    env = make_env("light_bulb_in")
+    assert_rigid_in_anchor_frames(env, variation)
+    base = env.unwrapped
+    lamp, stand = base.lamp.pose.sp, base.holders[variation % 2].pose.sp
+    towards = (lamp.p - stand.p)[:2] / np.linalg.norm((lamp.p - stand.p)[:2])
+    assert np.dot(lamp.to_transformation_matrix()[:2, 0], towards) > np.cos(np.deg2rad(2))
+    grasp = next(wp for wp in base.expert() if wp.name == "grasp_bulb")
+    in_bulb = base.target.pose.sp.inv() * grasp.pose
+    closing = in_bulb.to_transformation_matrix()[:2, 1]            # the fingers close along the tool's y
+    face = np.arctan2(closing[1], closing[0]) / BULB.face_period   # face normals at (k + 1/2) periods
+    assert abs(face - np.floor(face) - 0.5) < 0.01
+
+
 # ----- put_money_in_safe ---------------------------------------------------------------------------
 def test_shelves_run_bottom_middle_top():
     assert list(SAFE.shelf_tops) == sorted(SAFE.shelf_tops)
