@@ -73,30 +73,6 @@ def nearest_equivalent(yaw: float, reference: float, period: float = np.pi / 2) 
     return reference + (yaw - reference + period / 2) % period - period / 2
 
 
-# ----- the Panda's wrist ------------------------------------------------------------------------
-def azimuth(xy) -> float:
-    """Direction of world ``xy`` seen from the robot base (rad)."""
-    from .base_env import ROBOT_BASE  # here: base_env imports this module
-
-    d = np.asarray(xy[:2], dtype=np.float64) - np.asarray(ROBOT_BASE[:2])
-    return float(np.arctan2(d[1], d[0]))
-
-
-def wrist_centred_yaw(yaw: float, tcp_xy, turn: float = 0.0, period: float = np.pi) -> float:
-    """The top-down TCP yaw among ``yaw + k * period`` (equivalent grasps: ``pi`` for a two-finger
-    grasp, less for an object with more rotational symmetry) that keeps the Panda's wrist joint
-    centred while the hand then turns by ``turn`` rad about world z at ``tcp_xy``.
-
-    Top-down, joint 7 is about ``pi/4 - yaw + azimuth`` (azimuth of the TCP seen from the robot
-    base; measured with our IK), so a turn of ``turn`` sweeps it through ``-turn``. The yaw
-    nearest to the one that centres the sweep on 0 keeps joint 7 within ``|turn|/2 + period/2`` of
-    0: inside its +-2.9 rad limits for two-finger turns up to ~2.6 rad.
-    """
-    # The yaw that puts joint 7 at +turn/2; float64 even for a float32 ``yaw`` or ``turn``.
-    best = np.float64(np.pi / 4 + azimuth(tcp_xy)) - turn / 2
-    return float(yaw + period * np.round((best - yaw) / period))
-
-
 # ----- an object in the hand --------------------------------------------------------------------
 def grasping(agent, actor) -> bool:
     """Whether ``agent``'s gripper holds ``actor`` now."""

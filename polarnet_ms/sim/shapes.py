@@ -17,7 +17,7 @@ import sapien
 
 from .builders import add_box, material
 from .meshes import cached_mesh_file
-from .poses import azimuth, hand_and_object, yaw_of, yaw_pose
+from .poses import hand_and_object, yaw_of, yaw_pose
 from .waypoints import TOP_DOWN
 
 _EPS = 1e-9
@@ -396,23 +396,6 @@ def carry_pose(hand: sapien.Pose, held: sapien.Pose, xyz, yaw: float) -> sapien.
     offset = np.array([[c, -s], [s, c]]) @ (np.asarray(hand.p[:2]) - np.asarray(held.p[:2]))
     tcp = np.asarray(xyz, dtype=np.float64) + [*offset, hand.p[2] - held.p[2]]
     return yaw_pose(tcp, yaw_of(hand) + turn) * TOP_DOWN
-
-
-def carry_wrist_yaw(yaw: float, grasp_xy, drop_xy, turn: float) -> tuple[float, float]:
-    """(hand yaw, strain) for a top-down grasp at ``grasp_xy`` whose hand then turns by ``turn``
-    while carrying to ``drop_xy``: of ``yaw + k*pi`` (the same grasp), the one that centres the
-    wrist joint over the carry, and the larger |joint 7| (rad, estimated) at its two ends.
-
-    A choice in the robot's frame (insert_onto_square_peg uses it; the sorter's expert does not):
-    neighbouring scenes can get grasps pi apart. Top-down, joint 7 is about
-    ``pi/4 - yaw + azimuth`` (azimuth of the TCP seen from the robot base), so the change of
-    azimuth between grasp and drop adds to the turn."""
-    sweep = turn - (azimuth(drop_xy) - azimuth(grasp_xy))
-    best = np.float64(np.pi / 4 + azimuth(grasp_xy)) - sweep / 2     # the yaw that centres the sweep
-    chosen = float(yaw + np.pi * np.round((best - yaw) / np.pi))
-    joint7 = np.pi / 4 - chosen + azimuth(grasp_xy)
-    strain = max(abs(np.angle(np.exp(1j * joint7))), abs(np.angle(np.exp(1j * (joint7 - sweep)))))
-    return chosen, float(strain)
 
 
 def carry_held(agent, actor, grasp: sapien.Pose, grasped_at: sapien.Pose, xyz, yaw: float) -> sapien.Pose:
