@@ -41,7 +41,7 @@ class LinearBN(nn.Module):
         else:              # running statistics folded into the weights: one addmm
             scale, shift = bn_affine(self.norm)
             y = F.linear(x, self.linear.weight * scale.unsqueeze(1), shift)
-        return torch.relu(y) if self.relu else y
+        return torch.relu_(y) if self.relu else y                      # y is fresh; neither op saves it
 
 
 class SetAbstraction(nn.Module):
@@ -87,8 +87,8 @@ class SetAbstraction(nn.Module):
         else:
             scale, shift = bn_affine(self.first_norm)
             h = gather_points(F.linear(f, self.first_f.weight * scale.unsqueeze(1), shift), group) \
-                + F.linear(dp, self.first_dp.weight * scale.unsqueeze(1))
-        h = self.mlp[0](torch.relu(h))                                      # (B, M, K, mid)
+                .add_(F.linear(dp, self.first_dp.weight * scale.unsqueeze(1)))  # in place on the gather's output
+        h = self.mlp[0](torch.relu(h) if self.training else torch.relu_(h))  # (B, M, K, mid)
         if self.fused and not self.mlp[1].norm.training:                   # eval: BatchNorm folded in
             scale, shift = bn_affine(self.mlp[1].norm)
             x = linear_max(h.reshape(b * m, k, -1), self.mlp[1].linear.weight * scale.unsqueeze(1), shift)
