@@ -42,14 +42,6 @@ class Tap:
     BAR_Z, BAR_HALF = 0.137, (0.05, 0.009, 0.008)   # lever bar centre height and half extents
     grasp_height = BAR_Z + 0.005
 
-    def bar_yaw(self, side: int) -> float:
-        """World yaw of lever ``side``'s bar axis now."""
-        rot = self.handles[side].pose.sp.to_transformation_matrix()[:3, 0]
-        return float(np.arctan2(rot[1], rot[0]))
-
-    def axis(self, side: int) -> np.ndarray:
-        return self.handles[side].pose.sp.p
-
 
 def build_tap(scene, name: str = "tap", limits=((0.0, 2.1), (-2.1, 0.0))) -> Tap:
     """Base plate 0.08 x 0.30 x 0.02 m, a 17 cm spout column with its arm along -x, two posts and
