@@ -23,9 +23,10 @@ shape's frame, anchor: the shape); 5 cm above the drop pose; straight down (line
 pose, the shape turned to its hole (modulo its symmetry) with its bottom 8 mm into the hole (the
 arm stops ~3 mm short), open (ignore_collisions) (these two rigid in the sorter's frame, anchor
 ``shape_sorter``; the TCP from the shape's pose in the hand just before the move). The carry to
-above the hole is planned in joint space: as a straight line it had no continuous IK from where
-the arm's first, planned move had left it in 3 of 100 demos, although the reset's check found one
-from its own IK solution. Grasp rule: each shape has one grasp across it (its first grip axis: between
+above the hole is checked at reset (the shape not yet held) as the straight line the evaluator
+tries first, and planned in joint space once the shape is held: declared straight, it had no
+continuous IK from where the arm's first, planned move had left it in 3 of 100 demos, although the
+reset's check had found one from its own IK solution. Grasp rule: each shape has one grasp across it (its first grip axis: between
 faces for the cube; vertex to opposite side for the prism; tip against opposite tip for the star;
 across the cylinder; from the moon's back into its bite), fingers in a fixed order, so the drop
 is one TCP pose in the sorter's frame. Of the grasps the shape's symmetry makes look the same
@@ -33,8 +34,8 @@ is one TCP pose in the sorter's frame. Of the grasps the shape's symmetry makes 
 the one that needs the smallest turn to put the shape in its hole (at most half its symmetry
 period; up to pi for the moon). A placement whose waypoints the arm cannot reach within 0.15 rad
 of its joint limits (the wrist past its limit over the turn, most often with the moon; ~15 % of
-first placements) is re-drawn at reset by the base class. Remaining failures (4 of seeds
-2000-2099): the moon (3) or the star (1), over its hole, jams or tilts on the plate's edge as it
+first placements) is re-drawn at reset by the base class. Remaining failures (3 of seeds
+2000-2099): the moon (2) or the star (1), over its hole, jams or tilts on the plate's edge as it
 goes in or as the fingers open (the arm lags its straight drop by up to 5 mm, the holes leave 2).
 Deviations: the cylinder is 4.75 cm across (RLBench 4.55 cm) so that it cannot pass the cube's
 hole, which a 2 mm clearance would otherwise allow; RLBench's cylinder starts tilted and falls
@@ -53,7 +54,7 @@ import numpy as np
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.blocks import sensor_box
 from polarnet_ms.sim.conditions import DetectedIn
-from polarnet_ms.sim.poses import nearest_equivalent, raised, task_local, yaw_of, yaw_pose
+from polarnet_ms.sim.poses import grasping, nearest_equivalent, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.shapes import (SORTER, SORTER_SHAPES, build_shape_sorter, build_sorter_shape, carry_held,
                                     offset_polygon, placed)
 from polarnet_ms.sim.spawn import BoundaryError, SpawnBoundary
@@ -192,5 +193,8 @@ class PlaceShapeInShapeSorter(RLBenchEnv):
         # pose in the hand (measured once held).
         drop_at = [*hole.p[:2], self.task_pose.p[2] + SORTER.top - DROP_DEPTH + spec.height / 2]
         drop = lambda: carry_held(self.agent, shape, grasp, pose, drop_at, target_yaw)  # noqa: E731
-        yield Waypoint(raised(drop(), ABOVE_HOLE), name="above_hole", anchor=self.sorter.name)
+        # Checked at reset (the shape not yet held) as the straight line the evaluator tries first;
+        # once held, planned in joint space (the first move may have left the arm on another branch).
+        checking = not grasping(self.agent, shape)
+        yield Waypoint(raised(drop(), ABOVE_HOLE), linear=checking, name="above_hole", anchor=self.sorter.name)
         yield Waypoint(drop(), gripper=1.0, ignore_collisions=True, linear=True, name="drop", anchor=self.sorter.name)
