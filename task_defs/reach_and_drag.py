@@ -33,12 +33,14 @@ TCP), not at RLBench's tip.
 
 Frames: the three stick poses are fixed in the stick's frame (anchor ``stick``): of the two
 top-down grasps across it (pi apart), always the one with the TCP's x axis along the stick towards
-its lower end (an earlier rule took the one nearer world +x, which differed between the placements
+its raised end (an earlier rule took the one nearer world +x, which differed between the placements
 near yaw 0 and near pi). The next two are fixed in the cube's frame (``cube``) and the drag's end in
 the target square's (``target0``), given the stick's pose in the hand. The footprint admits yaws
-within ~12 deg of 0 and of pi (and ~1 deg of +-pi/2); near 0 the grasp has the wrist joint within
-0.8 rad of its centre, near pi 2.2-2.9 rad from it (its limit is 2.9). Placements it cannot reach
-within the joint margin above are re-drawn by the reset's reachability check.
+within ~12 deg of 0 and of pi (and ~1 deg of +-pi/2); near pi the grasp has the wrist joint within
+0.8 rad of its centre, near 0 2.2-2.9 rad from it (its limit is 2.9). Placements it cannot reach
+within the joint margin above are re-drawn by the reset's reachability check. Seeds 2000-2099: 99
+of 100 demos with this hand, 91 with the other (towards the lower end: its failures are straight
+moves with no continuous IK, the wrist near its limit near pi).
 """
 
 import numpy as np
@@ -142,8 +144,8 @@ class ReachAndDrag(RLBenchEnv):
         along = stick.to_transformation_matrix()[:3, 0]            # towards the lower end
         point = stick.p - GRASP_FROM_CENTRE * along
         heading = along[:2] / np.linalg.norm(along[:2])
-        # Gripper down, fingers across the stick, the TCP's x axis along it towards its lower end.
-        hand_x = np.array([*heading, 0.0])
+        # Gripper down, fingers across the stick, the TCP's x axis along it towards its raised end.
+        hand_x = -np.array([*heading, 0.0])
         down = np.column_stack([hand_x, np.cross([0.0, 0.0, -1.0], hand_x), [0.0, 0.0, -1.0]])
         grasp = pose_from_matrix(down, point)
         above = pose_from_matrix(down, [*point[:2], self.task_pose.p[2] + ABOVE_Z])
