@@ -24,6 +24,10 @@ cup is carried without turning, so the poses over and into cup2 keep the grasp's
 follow the cup's bottom as measured in the hand. Anchors: the grasped cup for the first three
 waypoints of each cup, ``cup2`` for the rest. A placement whose waypoints the arm cannot reach
 (the wrist past its limit for the grasp the rule picks) is re-drawn at reset by the base class.
+The moves down to the rim, up, down into cup2 and back up are straight lines (``linear``); the
+carry over cup2 is checked at reset (the cup not yet held) as the straight line the evaluator
+tries first and planned in joint space once the cup is held. Planned in joint space, a move that
+needed another IK branch swung the arm round and shook the cup loose or knocked cup2 over.
 
 Port choices: the back-up waypoint (11 waypoints; RLBench 10) lifts the open fingers out of the
 stack before the next move, which otherwise may start from fingers still touching the band and
@@ -42,7 +46,7 @@ from polarnet_ms.sim.builders import set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
 from polarnet_ms.sim.cups import CUP, build_cup
-from polarnet_ms.sim.poses import hand_and_object, raised, task_local, yaw_of, yaw_pose
+from polarnet_ms.sim.poses import grasping, hand_and_object, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
@@ -149,16 +153,19 @@ class StackCups(RLBenchEnv):
             cup = self.cups[name]
             grasp = self._grasp(cup)
             yield Waypoint(raised(grasp, ABOVE), gripper=1.0, name="above_cup", anchor=cup.name)
-            yield Waypoint(grasp, gripper=0.0, name="grasp_rim", anchor=cup.name)
+            yield Waypoint(grasp, gripper=0.0, linear=True, name="grasp_rim", anchor=cup.name)
+            # Straight up and down; the carry over cup2 is checked at reset (the cup not yet held) as
+            # the straight line the evaluator tries first, and planned in joint space once held.
+            checking = not grasping(self.agent, cup)
             lift = sapien.Pose([*grasp.p[:2], self.task_pose.p[2] + CARRY_Z], grasp.q)
-            yield Waypoint(lift, ignore_collisions=True, name="lift", anchor=cup.name)
+            yield Waypoint(lift, ignore_collisions=True, linear=True, name="lift", anchor=cup.name)
             offset = self._bottom_from_tcp(cup, grasp)
             top = self._stack_top(cup)
             above = sapien.Pose([*(top[:2] - offset[:2]), lift.p[2]], grasp.q)
-            yield Waypoint(above, name="above_base", anchor=base)
+            yield Waypoint(above, linear=checking, name="above_base", anchor=base)
             offset = self._bottom_from_tcp(cup, grasp)
             target = self._stack_top(cup) + np.array([0.0, 0.0, CUP.nest_step + RELEASE_GAP])
             release = sapien.Pose(target - offset, grasp.q)
-            yield Waypoint(release, gripper=1.0, ignore_collisions=True, name="release", anchor=base)
+            yield Waypoint(release, gripper=1.0, ignore_collisions=True, linear=True, name="release", anchor=base)
             if cup is not last:
-                yield Waypoint(raised(release, BACK_UP), ignore_collisions=True, name="back_up", anchor=base)
+                yield Waypoint(raised(release, BACK_UP), ignore_collisions=True, linear=True, name="back_up", anchor=base)
