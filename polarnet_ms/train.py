@@ -29,6 +29,7 @@ steps, checkpoints and validation every 100); flags given explicitly override it
 from __future__ import annotations
 
 import argparse
+import gc
 import io
 from dataclasses import asdict, dataclass, field, fields
 import json
@@ -540,8 +541,6 @@ def train(cfg: TrainConfig, given: set[str] | None = None) -> dict:
     world, rank, device = _distributed(device)
     precision = choose(cfg.precision, device)                       # which, and why (printed, and in the result)
     bf16 = precision.bf16
-    if rank == 0:
-        print(f"precision: {precision}", file=sys.stderr, flush=True)
     torch.manual_seed(cfg.seed + rank)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -554,6 +553,8 @@ def train(cfg: TrainConfig, given: set[str] | None = None) -> dict:
     if rank != 0:
         caches, val_caches, text = _load_data(cfg, build=False)
     episodes, val_episodes = _episodes(caches), _episodes(val_caches)
+    if rank == 0:                                                   # once the inputs are known to be good
+        print(f"precision: {precision}", file=sys.stderr, flush=True)
     if cfg.val_fraction > 0:
         episodes, held = hold_out(caches, cfg.val_fraction)
         val_episodes = val_episodes + held
@@ -652,6 +653,10 @@ def train(cfg: TrainConfig, given: set[str] | None = None) -> dict:
               "rank": rank}
     if world > 1:
         result["ranks_in_sync"] = ranks_in_sync(model)
+        # DDP's reducer holds the process group: destroyed after the group, its destructor can deadlock
+        # on the group's lock (seen on gloo), so it goes first
+        del model, out_, loss
+        gc.collect()
         _barrier(world)
         torch.distributed.destroy_process_group()
     return result
