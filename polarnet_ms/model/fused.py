@@ -68,6 +68,13 @@ class _Moments:
         m = self.s1 / self.n
         return self.shift + m, (self.s2 / self.n - m * m).clamp_(min=0)
 
+    def affine(self, gamma, beta, eps: float) -> tuple[torch.Tensor, ...]:
+        """Training BN over the rows added, as y = a x + c: -> (mean, var, inv std, a, c), each (C,) in ``sd``."""
+        mean, var = self.result()
+        inv = torch.rsqrt(var + eps)
+        a = gamma.to(self.sd) * inv
+        return mean, var, inv, a, beta.to(self.sd) - mean * a
+
 
 class _SAChain(torch.autograd.Function):
     """A set-abstraction block's per-(centre, neighbour) chain as one op, in blocks of centres:
@@ -101,10 +108,7 @@ class _SAChain(torch.autograd.Function):
             mom = _Moments(mid, sd, dev)
             for a, b in blocks:
                 mom.add(first(a, b))
-            mean1, var1 = mom.result()
-            inv1 = torch.rsqrt(var1 + eps1)
-            a1 = g1.to(sd) * inv1
-            c1 = b1.to(sd) - mean1 * a1
+            mean1, var1, inv1, a1, c1 = mom.affine(g1, b1, eps1)
             a1d, c1d = a1.to(dt), c1.to(dt)
             y0 = torch.empty(rk, mid, dtype=dt, device=dev)
             mom = _Moments(mid, sd, dev)
@@ -113,10 +117,7 @@ class _SAChain(torch.autograd.Function):
                 torch.addcmul(c1d, z1, a1d, out=z1).relu_()
                 torch.mm(z1, w0_t, out=y0[a:b])
                 mom.add(y0[a:b])
-            mean0, var0 = mom.result()
-            inv0 = torch.rsqrt(var0 + eps0)
-            a0 = g0.to(sd) * inv0
-            c0 = b0.to(sd) - mean0 * a0
+            mean0, var0, inv0, a0, c0 = mom.affine(g0, b0, eps0)
             a0d, c0d = a0.to(dt), c0.to(dt)
             y = torch.empty(rk, c, dtype=dt, device=dev)
             ymax = torch.empty(r, c, dtype=dt, device=dev)
