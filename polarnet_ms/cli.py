@@ -3,7 +3,10 @@ Ctrl-C says how to resume (status 130), nothing else is caught (a bug keeps its 
 
 from __future__ import annotations
 
+import argparse
+import json
 import sys
+from pathlib import Path
 from typing import Callable
 
 
@@ -18,3 +21,21 @@ def run_command(body: Callable[[], object], errors: tuple[type[BaseException], .
         print(f"interrupted: {resume_hint}" if resume_hint else "interrupted", file=sys.stderr)
         return 130
     return 0
+
+
+def dataset_table_command(argv, description: str, row: Callable[[Path], dict], markdown: Callable[[list], str],
+                          errors: tuple[type[BaseException], ...]) -> int:
+    """``script DIR... [--json F]``: one ``row(DIR)`` per dataset directory, printed as ``markdown(rows)``
+    (and written to F as JSON)."""
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("datasets", nargs="+", help="dataset directories (DIR/<task> from demo_gen)")
+    p.add_argument("--json", help="also write the rows to this JSON file")
+    args = p.parse_args(argv)
+
+    def body():
+        rows = [row(Path(d)) for d in args.datasets]
+        print(markdown(rows))
+        if args.json:
+            Path(args.json).write_text(json.dumps(rows, indent=1))
+
+    return run_command(body, errors)

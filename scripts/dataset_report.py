@@ -10,7 +10,6 @@ consecutive seeds (a seed whose scene the reset re-draws counts once, under its 
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -45,19 +44,10 @@ def markdown(rows: list[dict]) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("datasets", nargs="+", help="dataset directories (DIR/<task> from demo_gen)")
-    p.add_argument("--json", help="also write the rows to this JSON file")
-    args = p.parse_args(argv)
-    try:
-        rows = [dataset_row(Path(d)) for d in args.datasets]
-    except (ValueError, KeyError, json.JSONDecodeError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(markdown(rows))
-    if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=1))
-    return 0
+    from polarnet_ms.cli import dataset_table_command
+
+    return dataset_table_command(argv, __doc__.split("\n\n")[0], dataset_row, markdown,
+                                 (ValueError, KeyError))
 
 
 if __name__ == "__main__":

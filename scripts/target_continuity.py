@@ -14,8 +14,6 @@ medoid. ``flips`` counts targets more than 90 deg from their group's medoid.
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -104,21 +102,10 @@ def markdown(rows: list[dict]) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("datasets", nargs="+", help="dataset directories (DIR/<task> from demo_gen)")
-    p.add_argument("--json", help="also write the rows to this JSON file")
-    args = p.parse_args(argv)
+    from polarnet_ms.cli import dataset_table_command
     from polarnet_ms.data.dataset import DatasetError
 
-    try:
-        rows = [task_continuity(Path(d)) for d in args.datasets]
-    except DatasetError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(markdown(rows))
-    if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=1))
-    return 0
+    return dataset_table_command(argv, __doc__.split("\n\n")[0], task_continuity, markdown, (DatasetError,))
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 """The experts' targets are rigid in the frames of the objects they act on (scripts/target_continuity.py)."""
 
+import json
 import sys
 from pathlib import Path
 
@@ -8,6 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+import dataset_report  # noqa: E402
 import target_continuity  # noqa: E402
 
 from demo_gen.__main__ import main as demo_gen  # noqa: E402
@@ -48,3 +50,17 @@ def test_no_flip_remains(tmp_path, task):
     row = target_continuity.task_continuity(tmp_path / task)
     assert row["groups"] >= 2 and row["unanchored"] == 0, row
     assert row["flips"] == 0 and row["rot_deg_max"] < 10.0, row
+    if task == "close_jar":
+        assert_reports_of_a_dataset(tmp_path, task)
+
+
+def assert_reports_of_a_dataset(root: Path, task: str) -> None:
+    """Both scripts' command lines on a real dataset: the markdown row, the JSON, and one error line
+    (status 2) for a directory demo_gen has not finished."""
+    out = root / "report.json"
+    assert dataset_report.main([str(root / task), "--json", str(out)]) == 0
+    row = json.loads(out.read_text())[0]
+    assert row["task"] == task and row["kept"] == 6 and row["attempts"] >= 6 and row["seeds"][0] == 0, row
+    assert target_continuity.main([str(root / task)]) == 0
+    (root / "unfinished").mkdir()
+    assert dataset_report.main([str(root / "unfinished")]) == 2
