@@ -5,7 +5,12 @@ after it, and whether the move may ignore collisions -- or None to stop. ``exper
 the task's scripted waypoints as exactly what a policy can say: pose, gripper state and each waypoint's
 ignore-collisions flag, never its straight-line flag (the ceiling a policy is compared with);
 ``expert-scripted`` keeps both flags (how the demos were made: it measures the data); ``noop`` keeps the
-gripper where it is (the floor); a PolarNet checkpoint acts from observations.
+gripper where it is (the floor); a PolarNet checkpoint acts from observations; ``package.module:factory``
+is a policy of the user's own (:class:`PolicyAgent`, docs/POLICIES.md).
+
+The contract every agent keeps: ``needs_observation`` (bool: render a :class:`Keystep` before each
+``act``), ``cameras`` (optional: which of the four to render), ``reset(env, task, instruction)`` at the
+start of an episode, ``act(env, keystep, step)`` -> the next action or None to stop.
 """
 
 from __future__ import annotations
@@ -36,7 +41,11 @@ def action_from_policy(a) -> Action:
     a = np.asarray(a, dtype=np.float64).ravel()
     if len(a) not in (8, 9):
         raise ValueError(f"a policy action has 8 or 9 numbers, got {len(a)}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"a policy action must be finite, got {a.tolist()}")
     quat = a[3:7]
+    if np.linalg.norm(quat) < 1e-9:
+        raise ValueError(f"a policy action's quaternion (numbers 4-7, xyzw) is zero: {a.tolist()}")
     x, y, z, w = quat / np.linalg.norm(quat)
     ignore = len(a) == 9 and bool(a[8] > IGNORE_COLLISIONS_THRESHOLD)
     return Action(sapien.Pose(p=a[:3], q=[w, x, y, z]), gripper=1.0 if a[7] > 0.5 else 0.0, ignore_collisions=ignore)
@@ -91,6 +100,27 @@ class PolarNetAgent:
         return action_from_policy(self.policy.act(keystep, self.instruction, step, task=self.task))
 
 
+class PolicyAgent:
+    """A user's policy (``--ckpt package.module:factory``) kept as written: its ``act`` may return PerAct's
+    8 or 9 numbers (converted by :func:`action_from_policy`), an :class:`Action`, or None to stop."""
+
+    def __init__(self, policy):
+        self.policy = policy
+        self.needs_observation = bool(getattr(policy, "needs_observation", True))
+        cameras = getattr(policy, "cameras", None)
+        if cameras is not None:
+            self.cameras = tuple(cameras)
+
+    def reset(self, env, task: str, instruction: str) -> None:
+        self.policy.reset(env, task, instruction)
+
+    def act(self, env, keystep: Keystep | None, step: int) -> Action | None:
+        out = self.policy.act(env, keystep, step)
+        if out is None or isinstance(out, Action):
+            return out
+        return action_from_policy(out)
+
+
 BUILTIN_AGENTS = ("expert", "expert-scripted", "noop")
 
 
@@ -99,4 +129,8 @@ def make_agent(spec: str, cameras: tuple[str, ...] | None = None):
         return ExpertAgent(scripted=spec == "expert-scripted")
     if spec == "noop":
         return NoopAgent()
+    from eval.user_policy import is_policy_spec, load_policy
+
+    if is_policy_spec(spec):
+        return PolicyAgent(load_policy(spec))
     return PolarNetAgent(spec, cameras)

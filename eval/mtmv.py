@@ -2,7 +2,8 @@
 
 CKPT is a PolarNet checkpoint, ``expert`` (the scripted expert's waypoints as poses and gripper states,
 through exactly the path a checkpoint's actions take: the ceiling), ``expert-scripted`` (the expert
-with its per-waypoint straight-line/collision flags, as demo_gen runs it) or ``noop`` (the floor).
+with its per-waypoint straight-line/collision flags, as demo_gen runs it), ``noop`` (the floor) or
+``package.module:factory``, a policy of your own (imported, ``factory()`` called; docs/POLICIES.md).
 ``--collisions check`` (default) plans with coal collision checks as RLBench's ``ignore_collisions=False``
 branch; ``--collisions ignore`` is PolarNet's published protocol. Each task runs ``--episodes`` episodes with
 seeds ``--seed + i``; each episode's variation is drawn from its seed over all variations. Test seeds
@@ -109,14 +110,18 @@ def keep_traceback(out: Path, row: dict) -> dict:
 # ----- orchestration --------------------------------------------------------------------------------
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m eval.mtmv", description=__doc__.splitlines()[0])
-    p.add_argument("--ckpt", required=True, help="PolarNet checkpoint, 'expert', 'expert-scripted' or 'noop'")
+    p.add_argument("--ckpt", required=True,
+                   help="PolarNet checkpoint, 'expert', 'expert-scripted', 'noop' or package.module:factory "
+                        "(your own policy: docs/POLICIES.md)")
     p.add_argument("--collisions", choices=("check", "ignore"), default="check",
                    help="check: coal-checked plans, once more unchecked if none (default); ignore: PolarNet's protocol")
     p.add_argument("--tasks", default="all", help="comma-separated task names or 'all'")
     p.add_argument("--episodes", type=int, default=25, help="episodes per task (default 25)")
     p.add_argument("--seed", type=int, default=TEST_SEED_START, help=f"first test seed (default {TEST_SEED_START})")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel workers (default: all cores)")
-    p.add_argument("--out", type=Path, default=None, help="output directory (default runs/eval/<ckpt name>)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output directory (default runs/eval/NAME-COLLISIONS: NAME is the agent, module-factory, "
+                        "or the checkpoint's folder and file stem, e.g. runs/eval/checkpoints-open_drawer-check)")
     p.add_argument("--max-steps", type=int, default=25, help="keysteps per episode (default 25)")
     p.add_argument("--max-tries", type=int, default=10, help="move attempts per step while > 5 cm off (default 10)")
     p.add_argument("--cameras", default=None, help=f"camera subset, comma-separated from {','.join(ALL_CAMERAS)}")
@@ -159,6 +164,19 @@ def check_resume(out: Path, settings: dict) -> None:
     raise EvalError(f"{out} holds an evaluation with other settings ({', '.join(changed)}); use another --out")
 
 
+def agent_name(spec: str) -> str:
+    """The default output directory's stem: a built-in agent's name, ``module-factory`` for a policy of
+    one's own, else the checkpoint's folder and file stem (checkpoints/open_drawer.pt -> checkpoints-open_drawer)."""
+    from eval.agents import BUILTIN_AGENTS
+    from eval.user_policy import is_policy_spec
+
+    if spec in BUILTIN_AGENTS:
+        return spec
+    if is_policy_spec(spec):
+        return spec.replace(":", "-")
+    return "-".join(filter(None, [Path(spec).parent.name, Path(spec).stem]))
+
+
 def _validate(args) -> tuple[list[str], list[str] | None, Path]:
     import task_defs
 
@@ -172,19 +190,27 @@ def _validate(args) -> tuple[list[str], list[str] | None, Path]:
         if unknown or not cameras:
             raise EvalError(f"--cameras {args.cameras!r}: choose from {', '.join(ALL_CAMERAS)}")
     from eval.agents import BUILTIN_AGENTS
+    from eval.user_policy import PolicySpecError, is_policy_spec, load_policy
 
-    if args.ckpt not in BUILTIN_AGENTS:
+    if is_policy_spec(args.ckpt):
+        try:
+            load_policy(args.ckpt)  # here first, so a bad module or factory is one line, not an error per episode
+        except PolicySpecError as exc:
+            raise EvalError(str(exc)) from None
+    elif args.ckpt not in BUILTIN_AGENTS:
         from polarnet_ms.checkpoint import CheckpointError, load_checkpoint
 
         try:
             ckpt = load_checkpoint(args.ckpt)
         except CheckpointError as exc:
-            raise EvalError(str(exc)) from None
+            hint = "" if Path(args.ckpt).exists() else (
+                f"; --ckpt takes a checkpoint file, {', '.join(BUILTIN_AGENTS)} or package.module:factory "
+                f"(docs/POLICIES.md)")
+            raise EvalError(f"{exc}{hint}") from None
         missing = sorted(set(ckpt["tasks"]) - set(task_defs.TASKS))
         if len(set(ckpt["tasks"])) > 1 and missing:
             raise EvalError(f"checkpoint {args.ckpt} knows tasks this suite lacks: {', '.join(missing)}")
-    name = args.ckpt if args.ckpt in BUILTIN_AGENTS else "-".join(filter(None, [Path(args.ckpt).parent.name, Path(args.ckpt).stem]))
-    out = args.out or Path("runs/eval") / f"{name}-{args.collisions}"
+    out = args.out or Path("runs/eval") / f"{agent_name(args.ckpt)}-{args.collisions}"
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".write_test"
@@ -211,7 +237,12 @@ def run(args) -> dict:
     tasks, cameras, out = _validate(args)
     cfg = dict(max_steps=args.max_steps, max_tries=args.max_tries, camera_perturb=args.camera_perturb,
                instruction=args.instruction, collisions=args.collisions)
-    sha = None if args.ckpt in BUILTIN_AGENTS else file_sha256(args.ckpt)
+    from eval.user_policy import is_policy_spec, source_sha256
+
+    if args.ckpt in BUILTIN_AGENTS:
+        sha = None
+    else:  # a policy of one's own: its module's source, so a resumed run notices an edited policy
+        sha = source_sha256(args.ckpt) if is_policy_spec(args.ckpt) else file_sha256(args.ckpt)
     settings = dict(agent=args.ckpt, seed=args.seed, cameras=cameras, **cfg, checkpoint_sha256=sha,
                     execution=EXECUTION_VERSION)
     check_resume(out, settings)
