@@ -1,6 +1,7 @@
 """python -m eval.compare — evaluation runs side by side, one row per task.
 
     .venv/bin/python -m eval.compare runs/eval/expert-check runs/eval/expert-ignore [--labels check,ignore]
+    .venv/bin/python -m eval.compare runs/eval/A runs/eval/B --label "PolarNet, 3 tasks" --label expert
 
 Reads each run directory's ``report.json`` (written by ``eval.mtmv``) and prints a Markdown table: per
 task and run, the success rate over its episodes and the failure reasons (and episodes that raised,
@@ -55,9 +56,14 @@ def table(reports: list[dict], labels: list[str]) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m eval.compare", description=__doc__.splitlines()[0])
     p.add_argument("runs", nargs="+", type=Path, help="run directories of eval.mtmv (each holds report.json)")
-    p.add_argument("--labels", default="", help="comma-separated column names (default: the directory names)")
+    p.add_argument("--label", action="append", default=None,
+                   help="a column name, once per run in order (may contain commas; default: the directory names)")
+    p.add_argument("--labels", default="", help="comma-separated column names (the older form; no commas inside)")
     args = p.parse_args(argv)
-    labels = args.labels.split(",") if args.labels else [run.name for run in args.runs]
+    if args.label and args.labels:
+        print("error: give --label (once per run) or --labels (comma-separated), not both", file=sys.stderr)
+        return 2
+    labels = args.label or (args.labels.split(",") if args.labels else [run.name for run in args.runs])
     if len(labels) != len(args.runs):
         print(f"error: {len(labels)} labels for {len(args.runs)} runs: give one label per run", file=sys.stderr)
         return 2
