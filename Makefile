@@ -7,8 +7,10 @@ OUT ?= runs/pipeline
 setup:
 	@bash scripts/setup.sh
 
+# The shipped checkpoint that `make demo` evaluates last (on the tasks it was trained on), beside expert and noop.
+CKPT ?= checkpoints/multitask3.pt
 demo: setup
-	$(PY) scripts/pipeline.py --out $(OUT)
+	$(PY) scripts/pipeline.py --out $(OUT) --ckpt $(CKPT)
 
 # Two pytest workers, each test file on one worker (its fixtures are built once); TEST_WORKERS=0 runs serially.
 TEST_WORKERS ?= 2
