@@ -25,7 +25,8 @@ system_packages() {
       tcmalloc=libtcmalloc-minimal4
     fi
   fi
-  local pkgs="mesa-vulkan-drivers libvulkan1 libusb-1.0-0 libegl1 libgl1 $tcmalloc"
+  # python3-venv: stock Debian's python3 cannot make a venv without it
+  local pkgs="mesa-vulkan-drivers libvulkan1 libusb-1.0-0 libegl1 libgl1 python3-venv $tcmalloc"
   local missing=""
   for p in $pkgs; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "ok installed" || missing="$missing $p"
@@ -44,7 +45,7 @@ system_packages() {
     need_root apt-get update -qq
     need_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq -t bookworm-backports \
       mesa-vulkan-drivers libvulkan1 >/dev/null
-    need_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0 libegl1 libgl1 $tcmalloc >/dev/null
+    need_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0 libegl1 libgl1 python3-venv $tcmalloc >/dev/null
   else
     need_root apt-get update -qq
     need_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $pkgs >/dev/null
@@ -62,8 +63,11 @@ python_env() {
   echo "[setup] creating $VENV and installing polarnet-ms (a few minutes the first time)"
   [ -x "$VENV/bin/python" ] || python3 -m venv "$VENV"
   "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null
-  # The CPU wheel first, so no dependency pulls a CUDA build of torch.
-  "$VENV/bin/python" -m pip install -q "torch==2.13.0"
+  # torch first, pinned, so that no dependency pulls another version. From PyPI this is the CUDA build
+  # (it runs on a CPU too, with several GB of nvidia-* libraries); pip takes a CPU wheel instead where
+  # its configuration offers one (a local wheel directory, a mirror of PyTorch's CPU index) or where
+  # TORCH_INDEX_URL names an index that has it (e.g. PyTorch's CPU index).
+  "$VENV/bin/python" -m pip install -q "torch==2.13.0" ${TORCH_INDEX_URL:+--index-url "$TORCH_INDEX_URL"}
   "$VENV/bin/python" -m pip install -q -e ".[dev]"
   echo "$want" > "$STAMP"
 }

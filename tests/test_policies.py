@@ -38,6 +38,11 @@ def test_the_example_policy_runs_through_the_evaluator_unchanged(tmp_path):
     assert report["errors"] == 0 and report["per_task"]["open_drawer"]["n"] == 2
     assert report["run"]["config"]["agent"] == "my_policy:make_policy"
     assert len(report["run"]["config"]["checkpoint_sha256"]) == 64   # the module's source, checked on resume
+    import torch
+
+    build = report["run"]["provenance"]["torch"]   # which torch build ran the evaluation
+    assert build["version"] == torch.__version__ and build["cuda"] == torch.version.cuda
+    assert report["run"]["provenance"]["versions"]["torch-cuda"] == (torch.version.cuda or "none (CPU-only build)")
 
 
 @pytest.fixture()
