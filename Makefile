@@ -2,15 +2,19 @@
 PY := .venv/bin/python
 OUT ?= runs/pipeline
 
-.PHONY: setup demo test test-slow bench datasets reproduce-open-drawer
+.PHONY: setup demo demo-shipped test test-slow bench datasets reproduce-open-drawer
 
 setup:
 	@bash scripts/setup.sh
 
-# The shipped checkpoint that `make demo` evaluates last (on the tasks it was trained on), beside expert and noop.
+# The shipped checkpoint that `make demo` evaluates first (on the tasks it was trained on), beside expert and noop.
 CKPT ?= checkpoints/multitask3.pt
 demo: setup
 	$(PY) scripts/pipeline.py --out $(OUT) --ckpt $(CKPT)
+
+# Only the first step of `make demo`: the shipped checkpoint beside expert and noop (no demos, no training).
+demo-shipped: setup
+	$(PY) scripts/pipeline.py --out $(OUT) --ckpt $(CKPT) --shipped-only
 
 # Two pytest workers, each test file on one worker (its fixtures are built once); TEST_WORKERS=0 runs serially.
 TEST_WORKERS ?= 2

@@ -1,15 +1,16 @@
-"""The main job at small scale: demos -> PolarNet -> evaluation, end to end, on a CPU.
+"""The main job: a trained PolarNet that works, then demos -> PolarNet -> evaluation, end to end, on a CPU.
 
-  .venv/bin/python scripts/pipeline.py [--out runs/pipeline] [--tasks open_drawer,push_buttons]
+  .venv/bin/python scripts/pipeline.py [--out runs/pipeline] [--ckpt checkpoints/multitask3.pt] [--shipped-only]
 
-1. ``python -m demo_gen``: a few expert demos per task;
-2. ``python -m polarnet_ms.train``: a small multi-task PolarNet, briefly (it will not be good: this
+1. the shipped checkpoint (``--ckpt``, default checkpoints/multitask3.pt), the expert (ceiling) and noop
+   (floor) on a few test episodes of each task the checkpoint was trained on (``python -m eval.mtmv``),
+   side by side (``python -m eval.compare``); ``--ckpt none`` leaves this step out, ``--shipped-only``
+   runs it alone (``make demo-shipped``);
+2. ``python -m demo_gen``: a few expert demos per task (``--tasks``);
+3. ``python -m polarnet_ms.train``: a small multi-task PolarNet, briefly (it will not be good: this
    shows the pipeline working, not a result);
-3. ``python -m eval.mtmv``: the expert (upper bound), noop (floor) and the trained checkpoint, each on
-   a few test episodes per task; prints the tables and writes report.png per agent;
-4. the shipped checkpoint (``--ckpt``, default checkpoints/multitask3.pt), the expert and noop on a few
-   test episodes of each task the checkpoint was trained on, then ``python -m eval.compare``: a trained
-   PolarNet that works, beside its ceiling and floor (``--ckpt none`` leaves this step out).
+4. ``python -m eval.mtmv``: the expert, noop and the small checkpoint, each on a few test episodes per
+   task; prints the tables and writes report.png per agent. Step 1's table is printed again at the end.
 Every step is the same command a user runs, so a finished step is skipped when the job is rerun.
 """
 
@@ -42,38 +43,61 @@ def main() -> None:
     p.add_argument("--ckpt", default="checkpoints/multitask3.pt",
                    help="shipped checkpoint for step 4, or 'none' (default checkpoints/multitask3.pt)")
     p.add_argument("--ckpt-episodes", type=int, default=3, help="step 4: test episodes per task and agent")
+    p.add_argument("--shipped-only", action="store_true", help="step 4 only (no demos, no training)")
     args = p.parse_args()
     shipped_tasks = None if args.ckpt == "none" else checkpoint_tasks(args.ckpt)
+    if args.shipped_only and not shipped_tasks:
+        sys.exit("error: --shipped-only needs a checkpoint (--ckpt), not 'none'")
+    start = time.perf_counter()
+    shipped = args.out / "shipped"
+    runs = shipped_checkpoint(args.ckpt, shipped_tasks, args.ckpt_episodes, args.workers, shipped) if shipped_tasks else []
+    if args.shipped_only:
+        print(f"\nfinished in {time.perf_counter() - start:.0f} s; reports under {shipped}")
+        return
+    small_pipeline(args)
+    if runs:
+        comparison(args.ckpt, args.ckpt_episodes, runs)
+    print(f"\npipeline finished in {time.perf_counter() - start:.0f} s; reports under {args.out / 'eval'}"
+          + (f" and {shipped}" if runs else ""))
+
+
+def small_pipeline(args) -> None:
+    """Steps 2-4: demos, a briefly trained PolarNet, its evaluation beside expert and noop."""
     tasks = args.tasks.split(",")
     demos, run_dir = args.out / "demos", args.out / "polarnet"
-    start = time.perf_counter()
-    step("1/4 demonstrations", "demo_gen", "--task", args.tasks, "--episodes", args.demos, "--out", demos,
+    step("2/4 demonstrations", "demo_gen", "--task", args.tasks, "--episodes", args.demos, "--out", demos,
          "--workers", args.workers)
     ckpt = run_dir / "last.pt"
     if not ckpt.exists():
-        step("2/4 training", "polarnet_ms.train", "--datasets", *[demos / t for t in tasks], "--out", run_dir,
+        step("3/4 training", "polarnet_ms.train", "--datasets", *[demos / t for t in tasks], "--out", run_dir,
              "--width", 32, "--npoints", 1024, "--batch-episodes", 4, "--num-steps", args.train_steps,
              "--warmup-steps", max(1, args.train_steps // 10), "--save-every", args.train_steps, "--log-every", 5,
              "--lr", "1e-3")
     for agent in ("expert", "noop", ckpt):
         name = agent if isinstance(agent, str) else "polarnet"
-        step(f"3/4 evaluation ({name})", "eval.mtmv", "--ckpt", agent, "--tasks", args.tasks,
+        step(f"4/4 evaluation ({name})", "eval.mtmv", "--ckpt", agent, "--tasks", args.tasks,
              "--episodes", args.episodes, "--workers", args.workers, "--out", args.out / "eval" / name)
-    if shipped_tasks:
-        shipped = args.out / "shipped"
-        name = Path(args.ckpt).stem
-        runs = []
-        for agent in (args.ckpt, "expert", "noop"):
-            label = name if agent == args.ckpt else agent
-            step(f"4/4 shipped checkpoint ({label})", "eval.mtmv", "--ckpt", agent, "--tasks", ",".join(shipped_tasks),
-                 "--episodes", args.ckpt_episodes, "--workers", args.workers, "--out", shipped / label)
-            runs.append((shipped / label, label))
-        print(f"\n=== {args.ckpt} beside the expert (ceiling) and noop (floor), {args.ckpt_episodes} test episodes "
-              f"per task (seeds from 1,000,000; docs/RESULTS.md has 25 per task)", flush=True)
-        subprocess.run([sys.executable, "-m", "eval.compare", *[str(r) for r, _ in runs],
-                        *[x for _, label in runs for x in ("--label", label)]], check=True)
-    print(f"\npipeline finished in {time.perf_counter() - start:.0f} s; reports under {args.out / 'eval'}"
-          + (f" and {args.out / 'shipped'}" if shipped_tasks else ""))
+
+
+def shipped_checkpoint(ckpt: str, tasks: list[str], episodes: int, workers: int, out: Path) -> list[tuple[Path, str]]:
+    """Step 1: ``ckpt``, the expert and noop on ``episodes`` test episodes of each of ``tasks``, each into
+    OUT/<label>, then the three side by side; returns [(run directory, label)]."""
+    runs = []
+    for agent in (ckpt, "expert", "noop"):
+        label = Path(ckpt).stem if agent == ckpt else agent
+        step(f"1/4 shipped checkpoint ({label})", "eval.mtmv", "--ckpt", agent, "--tasks", ",".join(tasks),
+             "--episodes", episodes, "--workers", workers, "--out", out / label)
+        runs.append((out / label, label))
+    comparison(ckpt, episodes, runs)
+    return runs
+
+
+def comparison(ckpt: str, episodes: int, runs: list[tuple[Path, str]]) -> None:
+    """Print the runs side by side (python -m eval.compare)."""
+    print(f"\n=== {ckpt} beside the expert (ceiling) and noop (floor), {episodes} test episodes per task "
+          f"(seeds from 1,000,000; docs/RESULTS.md has 25 per task)", flush=True)
+    subprocess.run([sys.executable, "-m", "eval.compare", *[str(r) for r, _ in runs],
+                    *[x for _, label in runs for x in ("--label", label)]], check=True)
 
 
 def checkpoint_tasks(path: str) -> list[str]:
