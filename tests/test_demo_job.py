@@ -1,7 +1,6 @@
 """`make demo` ends with the shipped checkpoint (a Makefile variable) beside expert and noop."""
 
 import shlex
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -11,7 +10,6 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.skipif(shutil.which("make") is None, reason="no make")
 def test_make_demo_evaluates_the_checkpoint_the_variable_names():
     def pipeline_command(*args, target="demo"):
         dry = subprocess.run(["make", "-n", target, *args], cwd=ROOT, capture_output=True, text=True, check=True).stdout
