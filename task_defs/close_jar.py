@@ -51,9 +51,8 @@ HAND_YAW = np.pi
 GRASP_ABOVE_CENTRE = 0.004
 
 
-@register_task("CloseJar-v1")
+@register_task("close_jar")
 class CloseJar(RLBenchEnv):
-    task_name = "close_jar"
     variation_count = 20
     base_rotation_bounds = (-0.6 * np.pi, 0.6 * np.pi)
     task_bounds = ((-0.1665, 0.1665), (-0.2755, 0.31))  # the jar boundary and the lid

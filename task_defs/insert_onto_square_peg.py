@@ -59,9 +59,8 @@ GRASP_Z = 0.0125                        # TCP above the table: fingertips 3 mm a
 ABOVE, LIFT_Z, ABOVE_PILLAR_Z, RELEASE_Z = 0.10, 0.22, 0.217, 0.129
 
 
-@register_task("InsertOntoSquarePeg-v1")
+@register_task("insert_onto_square_peg")
 class InsertOntoSquarePeg(RLBenchEnv):
-    task_name = "insert_onto_square_peg"
     variation_count = 20
     task_bounds = ((-0.20, 0.20), (-0.125, 0.20))  # the base and the ring's boundary
     feasibility_joint_margin = 0.15  # rad: the carried ring's poses are predicted at reset

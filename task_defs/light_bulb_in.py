@@ -74,9 +74,8 @@ HAND_YAW = np.pi
 GRASP_YAW = HAND_YAW + BULB.face_period / 2     # the hand's yaw in the target bulb's frame
 
 
-@register_task("LightBulbIn-v1")
+@register_task("light_bulb_in")
 class LightBulbIn(RLBenchEnv):
-    task_name = "light_bulb_in"
     variation_count = 20
     task_bounds = ((-0.1665, 0.1665), (LAMP_XY[1] - LAMP.foot_radius, BOUNDARY_CENTRE[1] + BOUNDARY_HALF[1]))
 

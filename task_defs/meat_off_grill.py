@@ -45,9 +45,8 @@ ABOVE, RELEASE_GAP = 0.12, 0.01
 GRASP_YAW = 0.0
 
 
-@register_task("MeatOffGrill-v1")
+@register_task("meat_off_grill")
 class MeatOffGrill(RLBenchEnv):
-    task_name = "meat_off_grill"
     variation_count = 2
     task_bounds = ((-GRILL.half_x, GRILL.half_x), (GRILL.shelf_y[0], GRILL.half_y))
     feasibility_joint_margin = 0.1  # rad: a line accepted at reset must not break from the arm's actual start

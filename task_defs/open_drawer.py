@@ -21,9 +21,8 @@ from polarnet_ms.sim.waypoints import HORIZONTAL_GRASP, Waypoint
 OPTIONS = ("bottom", "middle", "top")
 
 
-@register_task("OpenDrawer-v1")
+@register_task("open_drawer")
 class OpenDrawer(RLBenchEnv):
-    task_name = "open_drawer"
     variation_count = 3
     base_rotation_bounds = (-np.pi / 8, np.pi / 8)
     task_bounds = ((-0.2, 0.2), (-0.2, 0.45))  # the chest plus the pulled-out drawer

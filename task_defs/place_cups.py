@@ -74,9 +74,8 @@ GRASP_YAW = (0.0, 0.0, 0.0)  # hand yaw minus the mug's at the grasp of mug k (0
 HANGING_IN_SPOKE = sapien.Pose([-0.025, -0.030, -0.051], [0.397, -0.624, -0.237, -0.630])
 
 
-@register_task("PlaceCups-v1")
+@register_task("place_cups")
 class PlaceCups(RLBenchEnv):
-    task_name = "place_cups"
     variation_count = 3
     base_rotation_bounds = (-np.pi / 2, np.pi / 2)
     task_bounds = ((-0.27, 0.22), (-0.26, 0.38))

@@ -114,9 +114,8 @@ def sorter_gap(points) -> float:
     return float(np.linalg.norm(np.maximum(np.abs(np.asarray(points) - SORTER_AT) - SORTER.size / 2, 0.0), axis=1).min())
 
 
-@register_task("PlaceShapeInShapeSorter-v1")
+@register_task("place_shape_in_shape_sorter")
 class PlaceShapeInShapeSorter(RLBenchEnv):
-    task_name = "place_shape_in_shape_sorter"
     variation_count = 5
     task_bounds = ((-0.2105, 0.2105), (-0.25, 0.27525))  # the sorter and the spawn boundary
     feasibility_joint_margin = 0.15  # rad: near its limits the arm strays off the straight drop and the shape tilts out

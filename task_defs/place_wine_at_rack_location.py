@@ -74,9 +74,8 @@ def side_grasp(task_pose: sapien.Pose) -> sapien.Pose:
     return hand_along((np.cos(heading), np.sin(heading), 0.0), (0.0, 0.0, -1.0))
 
 
-@register_task("PlaceWineAtRackLocation-v1")
+@register_task("place_wine_at_rack_location")
 class PlaceWineAtRackLocation(RLBenchEnv):
-    task_name = "place_wine_at_rack_location"
     variation_count = 3
     base_rotation_bounds = (-np.pi / 4, np.pi / 4)
     task_bounds = ((RACK.x_range[0], RACK.x_range[1]), (BOTTLE_AT[1] - BOTTLE.body_radius, RACK.back_y + 0.01))

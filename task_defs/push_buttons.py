@@ -54,9 +54,8 @@ def targets(variation: int) -> list[int]:
     return list(PERMUTATIONS[variation // 3][: 1 + variation % 3])
 
 
-@register_task("PushButtons-v1")
+@register_task("push_buttons")
 class PushButtons(RLBenchEnv):
-    task_name = "push_buttons"
     variation_count = 50
     task_bounds = ((-0.258, 0.258), (-0.339, 0.339))  # the button boundary
 

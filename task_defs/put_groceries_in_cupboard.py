@@ -99,9 +99,8 @@ def hand_line_yaw(item_yaw: float, shape) -> float:
     return 0.0 if shape.kind == "can" else float(item_yaw)
 
 
-@register_task("PutGroceriesInCupboard-v1")
+@register_task("put_groceries_in_cupboard")
 class PutGroceriesInCupboard(RLBenchEnv):
-    task_name = "put_groceries_in_cupboard"
     variation_count = 9
     base_rotation_bounds = (-1.0, 1.0)
     feasibility_joint_margin = 0.15  # rad: the straight grasp descent starts where a planned path left the arm

@@ -48,9 +48,8 @@ PULL, BACK_OFF = 0.199, 0.312                     # m in front of the closed han
 DROP_BEHIND_FRONT, DROP_ABOVE_HANDLE = 0.059, 0.038
 
 
-@register_task("PutItemInDrawer-v1")
+@register_task("put_item_in_drawer")
 class PutItemInDrawer(RLBenchEnv):
-    task_name = "put_item_in_drawer"
     variation_count = 3
     base_rotation_bounds = (-np.pi / 8, np.pi / 8)
     task_bounds = ((-0.165, 0.215), (-0.365, 0.25))  # the chest plus the pulled-out drawer

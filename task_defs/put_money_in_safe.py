@@ -77,9 +77,8 @@ def _footprint(corners_xy, xy, yaw) -> tuple[tuple[float, float], tuple[float, f
     return (float(x0), float(x1)), (float(y0), float(y1))
 
 
-@register_task("PutMoneyInSafe-v1")
+@register_task("put_money_in_safe")
 class PutMoneyInSafe(RLBenchEnv):
-    task_name = "put_money_in_safe"
     variation_count = 3
     feasibility_joint_margin = 0.15  # rad: the carried notes' poses are predicted at reset (demos 92.6 -> 95 %)
     base_rotation_bounds = (0.0, np.pi / 2)

@@ -84,9 +84,8 @@ def hand_rotation_between(local, world) -> np.ndarray:
     return frame(*world) @ frame(*local).T
 
 
-@register_task("ReachAndDrag-v1")
+@register_task("reach_and_drag")
 class ReachAndDrag(RLBenchEnv):
-    task_name = "reach_and_drag"
     variation_count = 20
     task_bounds = ((-0.21, 0.32), (-0.45, 0.19))  # the four squares
     feasibility_joint_margin = 0.15  # rad: the carried poses are predicted before the grasp

@@ -63,9 +63,8 @@ def push_yaw(path, end: int) -> float:
     return float(np.arctan2(y1 - y0, x1 - x0))
 
 
-@register_task("SlideBlockToColorTarget-v1")
+@register_task("slide_block_to_color_target")
 class SlideBlockToColorTarget(RLBenchEnv):
-    task_name = "slide_block_to_color_target"
     variation_count = 4
     task_bounds = ((-0.27, 0.28), (-0.35, 0.20))  # the four squares and the yellow path
     feasibility_joint_margin = 0.15  # rad: a push that starts with the wrist at its limit has no straight path

@@ -75,9 +75,8 @@ def grasp_yaw(block_yaw: float, towards_platform: float) -> float:
     return nearest_equivalent(block_yaw, towards_platform)
 
 
-@register_task("StackBlocks-v1")
+@register_task("stack_blocks")
 class StackBlocks(RLBenchEnv):
-    task_name = "stack_blocks"
     variation_count = 60
     task_bounds = ((-0.30, 0.30), (-0.405, 0.405))  # the four spawn planes
 

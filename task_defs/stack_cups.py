@@ -70,9 +70,8 @@ def segment_distance(point, a, b) -> float:
     return float(np.linalg.norm(ap - t * ab))
 
 
-@register_task("StackCups-v1")
+@register_task("stack_cups")
 class StackCups(RLBenchEnv):
-    task_name = "stack_cups"
     variation_count = 20
     task_bounds = ((-0.20, 0.20), (-0.30, 0.30))
 

@@ -149,9 +149,8 @@ def build_dustpan(scene, pan: Dustpan, rgb):
     return builder.build_static(name=f"dustpan_{pan.name}")
 
 
-@register_task("SweepToDustpanOfSize-v1")
+@register_task("sweep_to_dustpan_of_size")
 class SweepToDustpanOfSize(RLBenchEnv):
-    task_name = "sweep_to_dustpan_of_size"
     variation_count = 2
     task_bounds = ((-0.305, 0.135), (-0.41, 0.426))  # the broom's head at rest, the dustpans, the holder
 

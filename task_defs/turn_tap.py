@@ -40,9 +40,8 @@ TURN = (np.deg2rad(105), -np.deg2rad(105))   # hand rotation about the tap's z p
 GRASP_YAW = 0.0
 
 
-@register_task("TurnTap-v1")
+@register_task("turn_tap")
 class TurnTap(RLBenchEnv):
-    task_name = "turn_tap"
     variation_count = 2
     task_bounds = ((-0.125, 0.05), (-0.165, 0.165))  # the tap and the levers' sweep
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from conftest import flat_state
 
+import task_defs
 from demo_gen.episode_runner import run_demo
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "EXTENDING.md"
@@ -25,6 +26,8 @@ def tinted():
 
 def test_documented_variations_and_instructions(tinted):
     cls, _ = tinted
+    assert (cls.task_name, cls.env_id) == ("open_drawer_tinted", "OpenDrawerTinted-v1")
+    assert task_defs.task_class("open_drawer_tinted") is cls and "open_drawer_tinted" not in task_defs.TASKS
     assert cls.variation_count == 6
     assert cls.instructions(0) == ["open the blue bottom drawer"]
     assert cls.instructions(5) == ["open the yellow top drawer"]

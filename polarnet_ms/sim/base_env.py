@@ -75,11 +75,18 @@ SCENE_RULES = "spawn-boundary/object-frame-waypoints"
 MAX_EPISODE_STEPS = 10_000  # control steps; evaluation caps episodes by keysteps, not steps
 
 
-def register_task(env_id: str):
-    """Class decorator: register a task env with ManiSkill/gymnasium under ``env_id``."""
+# Every registered task's class by its RLBench name (``task_defs`` imports the suite's modules, which fill it).
+TASK_CLASSES: dict[str, type[RLBenchEnv]] = {}
+
+
+def register_task(task_name: str, version: int = 1):
+    """Class decorator: the task ``task_name`` (RLBench's name, e.g. ``open_drawer``), registered with
+    ManiSkill/gymnasium as its CamelCase env id (``OpenDrawer-v1``) and kept in :data:`TASK_CLASSES`."""
     def wrap(cls):
-        cls.env_id = env_id
-        return register_env(env_id, max_episode_steps=MAX_EPISODE_STEPS)(cls)
+        cls.task_name = task_name
+        cls.env_id = "".join(word.capitalize() for word in task_name.split("_")) + f"-v{version}"
+        TASK_CLASSES[task_name] = cls
+        return register_env(cls.env_id, max_episode_steps=MAX_EPISODE_STEPS)(cls)
     return wrap
 
 
@@ -92,7 +99,7 @@ class RLBenchEnv(BaseEnv):
 
     SUPPORTED_ROBOTS = ["panda_lowpoly", "panda"]
     SUPPORTED_REWARD_MODES = ["sparse", "none"]
-    task_name: str = ""
+    task_name: str = ""  # both set by @register_task
     env_id: str = ""
     variation_count: int = 1
     base_rotation_bounds: tuple[float, float] = (-np.pi, np.pi)
