@@ -2,7 +2,7 @@
 PY := .venv/bin/python
 OUT ?= runs/pipeline
 
-.PHONY: setup demo test test-slow bench datasets reproduce-open-drawer
+.PHONY: setup demo test test-slow lint bench datasets reproduce-open-drawer
 
 setup:
 	@bash scripts/setup.sh
@@ -17,6 +17,10 @@ test: setup
 
 test-slow: setup
 	$(PY) -m pytest -q -m slow
+
+# ruff, configured in pyproject.toml ([tool.ruff]): pyflakes, pycodestyle (120 columns), import order.
+lint: setup
+	$(PY) -m ruff check .
 
 bench: setup
 	$(PY) scripts/bench_demo_gen.py --seeds 100 --cli-demos 100

@@ -17,7 +17,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--episodes", type=int, default=100, help="successful demos to keep per task (default 100)")
     p.add_argument("--seed-start", type=int, default=0, help="first episode seed (default 0)")
     p.add_argument("--out", type=Path, default=Path("data/demos"), help="output directory (default data/demos)")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel worker processes (default: all cores)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                   help="parallel worker processes (default: all cores)")
     p.add_argument("--backend", choices=("process", "ray"), default="process",
                    help="local worker processes, or Ray tasks (a local Ray instance unless --ray-address)")
     p.add_argument("--ray-address", default=None, help="address of a running Ray cluster (with --backend ray)")

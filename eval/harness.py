@@ -26,8 +26,8 @@ its declared straight-line and collision settings instead.
 
 from __future__ import annotations
 
-from collections import Counter
 import time
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,7 +62,9 @@ EXECUTION_VERSION = 2
 
 
 def episode_instruction(instructions: list[str], seed: int, how: str) -> str:
-    return instructions[0] if how == "first" else instructions[int(np.random.default_rng([seed, 5]).integers(len(instructions)))]
+    if how == "first":
+        return instructions[0]
+    return instructions[int(np.random.default_rng([seed, 5]).integers(len(instructions)))]
 
 
 def _inside_workspace(p: np.ndarray) -> bool:
@@ -110,7 +112,8 @@ def scripted_move(executor: ArmExecutor, action):
             if isinstance(exc, TimingError):
                 raise PlanningError("timing", str(exc)) from exc
             raise
-        return _timing_fails_planning(lambda: executor.move_to(action.pose, True, action.linear, stop_on_success=True)), 1, 0
+        move = _timing_fails_planning(lambda: executor.move_to(action.pose, True, action.linear, stop_on_success=True))
+        return move, 1, 0
 
 
 ROW_COUNTS = ("collision_retries", "move_retries", "linear_fallbacks", "flagged_moves", "start_in_margin",

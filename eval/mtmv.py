@@ -183,7 +183,8 @@ def _validate(args) -> tuple[list[str], list[str] | None, Path]:
         missing = sorted(set(ckpt["tasks"]) - set(task_defs.TASKS))
         if len(set(ckpt["tasks"])) > 1 and missing:
             raise EvalError(f"checkpoint {args.ckpt} knows tasks this suite lacks: {', '.join(missing)}")
-    name = args.ckpt if args.ckpt in BUILTIN_AGENTS else "-".join(filter(None, [Path(args.ckpt).parent.name, Path(args.ckpt).stem]))
+    ckpt = Path(args.ckpt)
+    name = args.ckpt if args.ckpt in BUILTIN_AGENTS else "-".join(filter(None, [ckpt.parent.name, ckpt.stem]))
     out = args.out or Path("runs/eval") / f"{name}-{args.collisions}"
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -198,15 +199,12 @@ def _validate(args) -> tuple[list[str], list[str] | None, Path]:
 def run(args) -> dict:
     from tqdm import tqdm
 
-    from eval.harness import EpisodeConfig
-    from eval.report import markdown, write_report
+    from eval.agents import BUILTIN_AGENTS
+    from eval.harness import EXECUTION_VERSION, EpisodeConfig
+    from eval.report import ERROR, markdown, title, write_report
     from polarnet_ms.jsonlog import append_row, read_rows
     from polarnet_ms.parallel import WORKER_CRASHED, WorkerPool
     from polarnet_ms.provenance import provenance
-
-    from eval.agents import BUILTIN_AGENTS
-    from eval.harness import EXECUTION_VERSION
-    from eval.report import ERROR, title
 
     tasks, cameras, out = _validate(args)
     cfg = dict(max_steps=args.max_steps, max_tries=args.max_tries, camera_perturb=args.camera_perturb,

@@ -36,7 +36,8 @@ def summarise(rows: list[dict], tasks: list[str], collisions: str | None = None)
         mine = [r for r in rows if r["task"] == task and r["reason"] != ERROR]
         wins = sum(r["success"] for r in mine)
         feasible = [r for r in mine if r["reason"] != "reset_infeasible"]
-        time_s = {k: float(np.mean([r["time_s"][k] for r in mine])) for k in ("policy", "planning", "simulation", "rendering")} if mine else {}
+        time_s = {k: float(np.mean([r["time_s"][k] for r in mine]))
+                  for k in ("policy", "planning", "simulation", "rendering")} if mine else {}
         per_task[task] = dict(
             n=len(mine), successes=wins, success_rate=wins / len(mine) if mine else 0.0,
             ci95=wilson_interval(wins, len(mine)),
@@ -72,15 +73,15 @@ def markdown(report: dict, title: str) -> str:
         lo, hi = v["ci95"]
         fails = ", ".join(f"{k} {n}" for k, n in sorted(v["failures_by_reason"].items())) or "-"
         feasible = f"{100 * v['success_rate_feasible']:.1f}% of {v['n'] - v['reset_infeasible']}"
-        lines.append(f"| {task} | {100 * v['success_rate']:.1f}% | {100 * lo:.0f}–{100 * hi:.0f}% | {v['n']} | {fails} | "
-                     f"{feasible} | {v.get('flagged_moves', 0)} |")
+        lines.append(f"| {task} | {100 * v['success_rate']:.1f}% | {100 * lo:.0f}–{100 * hi:.0f}% | {v['n']} | "
+                     f"{fails} | {feasible} | {v.get('flagged_moves', 0)} |")
     lines.append(f"| **mean** | **{100 * report['mean_success_rate']:.1f}%** | | {report['episodes']} | "
                  f"reset_infeasible {sum(v['reset_infeasible'] for v in report['per_task'].values())} | | "
                  f"{sum(v.get('flagged_moves', 0) for v in report['per_task'].values())} |")
     if report.get("errors"):
         lines += ["", f"**{report['errors']} episode(s) raised an error** and are not counted above "
-                      f"(tracebacks in errors/): " + ", ".join(f"{t} {v['errors']}" for t, v in report["per_task"].items()
-                                                               if v["errors"])]
+                      "(tracebacks in errors/): "
+                      + ", ".join(f"{t} {v['errors']}" for t, v in report["per_task"].items() if v["errors"])]
     return "\n".join(lines) + "\n"
 
 

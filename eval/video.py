@@ -20,7 +20,8 @@ class FrameRecorder(gym.Wrapper):
         base.scene.update_render(update_sensors=True, update_human_render_cameras=False)
         sensor = base._sensors[self.camera]
         sensor.capture()
-        self.frames.append(sensor.get_obs(rgb=True, depth=False, position=False, segmentation=False)["rgb"][0].cpu().numpy())
+        rgb = sensor.get_obs(rgb=True, depth=False, position=False, segmentation=False)["rgb"]
+        self.frames.append(rgb[0].cpu().numpy())
 
     def reset(self, **kwargs):
         out = self.env.reset(**kwargs)

@@ -19,10 +19,10 @@ that is not one of our checkpoints is one :class:`CheckpointError` line, never a
 
 from __future__ import annotations
 
-from pathlib import Path
 import pickle
 import re
 import warnings
+from pathlib import Path
 
 import torch
 

@@ -36,7 +36,8 @@ def export(src: str | Path, out: str | Path, dtype: torch.dtype = torch.float16)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_save(exported, out)
-    worst = max(float((v.float() - ck["model"][k].float()).abs().max()) for k, v in weights.items() if v.is_floating_point())
+    worst = max(float((v.float() - ck["model"][k].float()).abs().max())
+                for k, v in weights.items() if v.is_floating_point())
     return {"out": str(out), "bytes": out.stat().st_size, "step": ck.get("step"), "max_abs_rounding": worst}
 
 

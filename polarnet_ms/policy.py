@@ -38,13 +38,15 @@ class PolarNetPolicy:
         self._text: dict[str, torch.Tensor] = {}
 
     @classmethod
-    def from_checkpoint(cls, path: str, device: str = "cpu", seed: int = 0, precision: str = "auto") -> "PolarNetPolicy":
+    def from_checkpoint(cls, path: str, device: str = "cpu", seed: int = 0,
+                        precision: str = "auto") -> "PolarNetPolicy":
         ck = load_checkpoint(path)
         try:
             model = PolarNet(PolarNetConfig.from_dict(ck["model_config"]))
             model.load_state_dict(ck["model"])
         except (TypeError, KeyError, RuntimeError) as e:
-            raise CheckpointError(f"checkpoint {path} does not match this model code: {str(e).splitlines()[0]}") from None
+            raise CheckpointError(f"checkpoint {path} does not match this model code: "
+                                  f"{str(e).splitlines()[0]}") from None
         pc = dict(ck["pointcloud"], cameras=tuple(ck["pointcloud"]["cameras"]))
         return cls(model, PointCloudConfig(**pc), ck["text_encoder"], ck["tasks"], device, seed, precision)
 

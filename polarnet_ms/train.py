@@ -31,20 +31,20 @@ from __future__ import annotations
 import argparse
 import gc
 import io
-from dataclasses import asdict, dataclass, field, fields
 import json
 import os
-from pathlib import Path
 import sys
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from . import jsonlog
-from .clock import RunningClock
 from .checkpoint import CHECKPOINT_SCHEMA, CheckpointError, atomic_save, load_checkpoint
 from .checkpoint import model_config as checkpoint_model_config
+from .clock import RunningClock
 from .data.cache import CacheError, build_cache, cache_dir_for, load_episode, read_meta, read_text_table, text_cache
 from .data.dataset import DatasetError, DemoDataset
 from .data.pointcloud import PointCloudConfig, sample_points
@@ -117,7 +117,7 @@ class TrainConfig:
     init_continue: bool = False   # with --init: continue the checkpoint's schedule at its step (a staged recipe)
     stop_after_hours: float = 0.0  # end this run (checkpoint saved) after this much training time; 0 = never
     resume: bool = False
-    preset: str = ""              # "" | cpu2h | cpu4h | cpu4h-warm | mt18: a named recipe (PRESETS); explicit flags override it
+    preset: str = ""  # "" | cpu2h | cpu4h | cpu4h-warm | mt18: a named recipe (PRESETS); explicit flags override it
 
     def pointcloud(self) -> PointCloudConfig:
         return PointCloudConfig(tuple(self.cameras), self.use_rgb, self.use_normal, self.use_height,
@@ -192,7 +192,8 @@ class Collate:
         batch["txt"], batch["txt_mask"] = pad_tokens([s["txt"] for s in ks])
         if self.model_cfg is not None:
             c = self.model_cfg
-            batch["geometry"] = build_geometry(batch["fts"][..., :3].contiguous(), c.radius, c.radius_scaling, c.nsample)
+            xyz = batch["fts"][..., :3].contiguous()
+            batch["geometry"] = build_geometry(xyz, c.radius, c.radius_scaling, c.nsample)
         return batch
 
 
@@ -284,7 +285,8 @@ def error_summary(errs: dict[str, torch.Tensor]) -> dict[str, float]:
 
 def polarnet_loss(out: dict, target: torch.Tensor) -> tuple[torch.Tensor, dict]:
     """target (B, 9) [xyz m, quat xyzw, open, ignore_collisions]: position MSE (m^2) + sign-symmetric
-    quaternion MSE (or the Euler bins' cross-entropy) + open BCE (+ ignore-collisions BCE, weighted as the open state, with the collision head)."""
+    quaternion MSE (or the Euler bins' cross-entropy) + open BCE (+ ignore-collisions BCE, weighted as the open
+    state, with the collision head)."""
     pos = F.mse_loss(out["pos"], target[:, :3])
     q, q_gt = out["quat"], target[:, 3:7]
     if "rot_logits" in out:   # Euler bins: cross-entropy per angle, averaged over the three
@@ -432,8 +434,8 @@ REWARM_STEPS = 20
 
 # Fields a resumed run may take from the command line: where and how fast it runs, where it stops, what it
 # logs. Everything else (data, model, schedule, seed, validation) is the run's own, from its checkpoint.
-RESUME_MAY_CHANGE = ("out", "resume", "stop_after", "stop_after_hours", "device", "precision", "num_workers", "precompute_geometry",
-                     "cache_root", "log_every")
+RESUME_MAY_CHANGE = ("out", "resume", "stop_after", "stop_after_hours", "device", "precision", "num_workers",
+                     "precompute_geometry", "cache_root", "log_every")
 
 
 def _flag(name: str) -> str:
@@ -642,7 +644,8 @@ def train(cfg: TrainConfig, given: set[str] | None = None) -> dict:
             times = dict(wall_s=wall_before + clock.running_s(), paused_s=paused_before + clock.paused_s)
             save_checkpoint(ckpt_path, model, optimizer, step, cfg, tasks, cfg.text_encoder_path, **times)
             if step % cfg.save_every == 0:
-                save_checkpoint(out / f"step_{step}.pt", model, optimizer, step, cfg, tasks, cfg.text_encoder_path, **times)
+                save_checkpoint(out / f"step_{step}.pt", model, optimizer, step, cfg, tasks, cfg.text_encoder_path,
+                                **times)
         if step == stop:
             break
     clock.close()
@@ -734,7 +737,8 @@ FLAG_HELP = {
                         "a stage of a long recipe; 0 = no limit",
     "resume": "continue the run in OUT from OUT/last.pt with its own data, model and schedule (leave those flags "
               "out; one that contradicts the run is an error); only " + ", ".join(
-                  _flag(n) for n in RESUME_MAY_CHANGE if n not in ("out", "resume")) + " may change", "preset": "named recipe: " + "; ".join(f"{k} = {v}" for k, v in PRESETS.items()),
+                  _flag(n) for n in RESUME_MAY_CHANGE if n not in ("out", "resume")) + " may change",
+    "preset": "named recipe: " + "; ".join(f"{k} = {v}" for k, v in PRESETS.items()),
 }
 
 
@@ -754,7 +758,8 @@ def main(argv: list[str] | None = None) -> int:
     from polarnet_ms.cli import run_command
 
     cfg, given = parse_command(argv)
-    return run_command(lambda: print_line(json.dumps(train(cfg, given))), (TrainError, CacheError, DatasetError, CheckpointError),
+    return run_command(lambda: print_line(json.dumps(train(cfg, given))),
+                       (TrainError, CacheError, DatasetError, CheckpointError),
                        "the last checkpoint is kept; add --resume to go on from it")
 
 

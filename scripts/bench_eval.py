@@ -29,11 +29,13 @@ def bench(agent: str, tasks: str, episodes: int, workers: int) -> dict:
         report = json.loads((Path(out) / "report.json").read_text())
         rows = [json.loads(line) for line in (Path(out) / "results.jsonl").read_text().splitlines()]
     keysteps = sum(r["keysteps"] for r in rows)
-    split = {k: sum(r["time_s"][k] for r in rows) / len(rows) for k in ("policy", "planning", "simulation", "rendering")}
+    split = {k: sum(r["time_s"][k] for r in rows) / len(rows)
+             for k in ("policy", "planning", "simulation", "rendering")}
     return dict(agent=agent, episodes=len(rows), workers=workers, wall_s=wall,
                 episodes_per_minute=60 * len(rows) / wall, mean_success_rate=report["mean_success_rate"],
                 seconds_per_episode=split, keysteps_per_episode=keysteps / len(rows),
-                policy_and_rendering_ms_per_keystep=1000 * (split["policy"] + split["rendering"]) * len(rows) / keysteps)
+                policy_and_rendering_ms_per_keystep=1000 * (split["policy"] + split["rendering"]) * len(rows)
+                / keysteps)
 
 
 def main() -> None:

@@ -1,4 +1,5 @@
-"""PolarNet speed on this machine against its compute floor: the float32 baseline and the optimised path side by side, in one run.
+"""PolarNet speed on this machine against its compute floor: the float32 baseline and the optimised path side by
+side, in one run.
 
     .venv/bin/python scripts/bench_model.py [--width 64] [--episodes 8] [--keysteps 4] [--iters 3] [--json PATH]
 
@@ -345,7 +346,8 @@ def print_table(rows: list[dict], peak: float) -> None:
         print(f"  {r['part']:<30} {r['gflop_fwd']:9.1f} {r['gflop_bwd']:9.1f} {r['fwd_s']:7.3f} {r['bwd_s']:7.3f} "
               f"{floor:7.3f} {ratio}")
     tot = {k: sum(r[k] for r in rows) for k in ("gflop_fwd", "gflop_bwd", "fwd_s", "bwd_s")}
-    print(f"  {'sum of parts':<30} {tot['gflop_fwd']:9.1f} {tot['gflop_bwd']:9.1f} {tot['fwd_s']:7.3f} {tot['bwd_s']:7.3f} "
+    print(f"  {'sum of parts':<30} {tot['gflop_fwd']:9.1f} {tot['gflop_bwd']:9.1f} "
+          f"{tot['fwd_s']:7.3f} {tot['bwd_s']:7.3f} "
           f"{(tot['gflop_fwd'] + tot['gflop_bwd']) / peak:7.3f}")
 
 
@@ -369,7 +371,8 @@ def main() -> None:
     info = provenance()
     prec = choose("auto", torch.device("cpu"))
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, tcmalloc {'on' if tcmalloc_loaded() else 'off'}, "
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, "
+          f"tcmalloc {'on' if tcmalloc_loaded() else 'off'}, "
           f"load average {load:.1f}; width {args.width}, {n} keysteps x 2048 points")
     print(f"precision: {prec}")
     print(f"parameters: {sum(q.numel() for q in build_polarnet(args.width, args.layers).parameters()):,}")
@@ -418,12 +421,14 @@ def main() -> None:
     inf_floor = inf["flops"] / (peaks[inf["precision"]] * 1e9) * 1000
     result["floor"].update(inference_ms=inf_floor, inference_ratio=inf["act_ms"] / inf_floor,
                            inference_network_ratio=inf["network_ms"] / inf_floor)
-    print(f"[cpu] inference per keystep ({inf['precision']}, {inf['flops'] / 1e9:.1f} GFLOP, floor {inf_floor:.1f} ms): "
+    print(f"[cpu] inference per keystep ({inf['precision']}, {inf['flops'] / 1e9:.1f} GFLOP, "
+          f"floor {inf_floor:.1f} ms): "
           f"act incl. preprocessing {inf['act_ms']:.1f} ms ({inf['act_ms'] / inf_floor:.2f}x the floor), "
           f"network incl. geometry {inf['network_ms']:.1f} ms ({inf['network_ms'] / inf_floor:.2f}x)")
     if torch.cuda.is_available():
         cuda = result["cuda"] = {"name": torch.cuda.get_device_name()}
-        cuda["geometry_s"] = time_geometry(model.cuda(), synthetic_batch(n, 384, torch.Generator().manual_seed(1)), "cuda")
+        batch = synthetic_batch(n, 384, torch.Generator().manual_seed(1))
+        cuda["geometry_s"] = time_geometry(model.cuda(), batch, "cuda")
         for episodes in (8, 16):
             torch.cuda.reset_peak_memory_stats()
             step, _ = time_train_step(args, "cuda", episodes * args.keysteps, optimised=True)

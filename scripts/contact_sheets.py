@@ -11,8 +11,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
 CAMERAS = ("left_shoulder", "right_shoulder", "wrist", "front")
 
 

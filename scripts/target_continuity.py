@@ -59,7 +59,8 @@ def episode_targets(task_dir: Path) -> tuple[list[tuple], int]:
     try:
         for i, ep in enumerate(ds.meta):
             anchor_pose = ds.keystep_array(i, "anchor_pose")
-            rows = [k for k, name in enumerate(ep["keystep_anchors"]) if k and name and np.all(np.isfinite(anchor_pose[k]))]
+            rows = [k for k, name in enumerate(ep["keystep_anchors"])
+                    if k and name and np.all(np.isfinite(anchor_pose[k]))]
             unanchored += len(anchor_pose) - 1 - len(rows)
             if rows:
                 positions, rotations = relative_targets(ds.keystep_array(i, "tcp_pose")[rows], anchor_pose[rows])

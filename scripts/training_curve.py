@@ -27,7 +27,8 @@ from polarnet_ms.checkpoint import load_checkpoint
 
 def checkpoints(run: Path, every: int, steps: set[int]) -> list[tuple[int, Path]]:
     """The run's step_<N>.pt whose N is in ``steps`` (when given), else a multiple of ``every``."""
-    found = sorted((int(m.group(1)), p) for p in run.glob("step_*.pt") if (m := re.fullmatch(r"step_(\d+)\.pt", p.name)))
+    found = sorted((int(m.group(1)), p) for p in run.glob("step_*.pt")
+                   if (m := re.fullmatch(r"step_(\d+)\.pt", p.name)))
     return [(s, p) for s, p in found if (s in steps if steps else s % every == 0)]
 
 

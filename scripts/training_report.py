@@ -109,7 +109,8 @@ def main() -> None:
         plot(curves, args.png, f"PolarNet width {ck['model_config']['width']}, {ck['step']} steps, tasks {ck['tasks']}")
     final = {tag: float(values[-5:].mean()) for tag, (_, values) in curves.items()}
     print(json.dumps(dict(step=ck["step"], final_train_loss=final, heldout=heldout_errors(ckpt, args.heldout),
-                          train_config={k: ck["train_config"][k] for k in ("width", "batch_episodes", "num_steps", "lr", "npoints")}),
+                          train_config={k: ck["train_config"][k]
+                                        for k in ("width", "batch_episodes", "num_steps", "lr", "npoints")}),
                      indent=1))
 
 

@@ -13,7 +13,6 @@ import importlib
 import pkgutil
 
 import polarnet_ms.sim  # noqa: F401  (renderer bootstrap before any env is built)
-
 from polarnet_ms.sim.base_env import TASK_CLASSES
 
 for _module in pkgutil.iter_modules(__path__):  # each module registers its task (@register_task)

@@ -15,7 +15,8 @@ top-down at the meat with the fingers across it, close (ignore_collisions); lift
 rigid in the meat's frame (anchor ``chicken`` / ``steak``), the last two in the grill's (anchor
 ``grill``). The hand is the same in both, as the meat lies along the grill's x: its +x (the wrist
 camera's side) toward the meat's -x end, which is the chicken's bone end and, for the steak (the same
-turned by pi), the grill's -x; the fingers close along the grill's y, the hand's +y away from the shelf. Every move is a straight Cartesian
+turned by pi), the grill's -x; the fingers close along the grill's y, the hand's +y away from the shelf.
+Every move is a straight Cartesian
 line (``linear``), which the reset checks with 0.1 rad kept from the joint limits: a placement whose
 hand yaw the wrist cannot take on the natural arm branch is re-drawn (about 1 in 5), instead of being
 reached on a contorted branch whose joint-space moves sweep the hand through the grill.
@@ -81,7 +82,8 @@ class MeatOffGrill(RLBenchEnv):
         at = lambda frame, xyz: frame * sapien.Pose(p=np.asarray(xyz, dtype=np.float64)) * hand  # noqa: E731
         grasp = shape.grasp_above_centre
         yield Waypoint(at(meat, [0, 0, grasp + ABOVE]), gripper=1.0, linear=True, name="above_meat", anchor=name)
-        yield Waypoint(at(meat, [0, 0, grasp]), gripper=0.0, ignore_collisions=True, linear=True, name="grasp", anchor=name)
+        yield Waypoint(at(meat, [0, 0, grasp]), gripper=0.0, ignore_collisions=True, linear=True, name="grasp",
+                       anchor=name)
         yield Waypoint(at(meat, [0, 0, grasp + ABOVE]), ignore_collisions=True, linear=True, name="lift", anchor=name)
         release = SHELF_CENTRE + [0, 0, shape.rest_height + grasp + RELEASE_GAP]
         yield Waypoint(at(grill, release + [0, 0, ABOVE]), linear=True, name="above_shelf", anchor="grill")

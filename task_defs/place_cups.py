@@ -146,7 +146,8 @@ class PlaceCups(RLBenchEnv):
             # Fingers close across the handle's plane (along the mug's y), the hand turned
             # GRASP_YAW[k] from the mug: one grasp in the mug's frame, so one pose in the tree's
             # frame at the hang point.
-            grasp = yaw_pose([*pose.p[:2], pose.p[2] + MUG.height - GRASP_BELOW_RIM], yaw_of(pose) + GRASP_YAW[k]) * TOP_DOWN
+            grasp_at = [*pose.p[:2], pose.p[2] + MUG.height - GRASP_BELOW_RIM]
+            grasp = yaw_pose(grasp_at, yaw_of(pose) + GRASP_YAW[k]) * TOP_DOWN
             yield Waypoint(raised(grasp, ABOVE), gripper=1.0, name="above_mug", anchor=mug.name)
             yield Waypoint(grasp, gripper=0.0, ignore_collisions=True, linear=True, name="grasp_mug", anchor=mug.name)
             yield Waypoint(raised(grasp, LIFT), ignore_collisions=True, name="lift", anchor=mug.name)

@@ -26,7 +26,8 @@ arm stops ~3 mm short), open (ignore_collisions) (these two rigid in the sorter'
 above the hole is checked at reset (the shape not yet held) as the straight line the evaluator
 tries first, and planned in joint space once the shape is held: declared straight, it had no
 continuous IK from where the arm's first, planned move had left it in 3 of 100 demos, although the
-reset's check had found one from its own IK solution. Grasp rule: each shape has one grasp across it (its first grip axis: between
+reset's check had found one from its own IK solution. Grasp rule: each shape has one grasp across it (its
+first grip axis: between
 faces for the cube; vertex to opposite side for the prism; tip against opposite tip for the star;
 across the cylinder; from the moon's back into its bite), fingers in a fixed order, so the drop
 is one TCP pose in the sorter's frame. Of the grasps the shape's symmetry makes look the same
@@ -55,8 +56,15 @@ from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.blocks import sensor_box
 from polarnet_ms.sim.conditions import DetectedIn
 from polarnet_ms.sim.poses import grasping, nearest_equivalent, raised, task_local, yaw_of, yaw_pose
-from polarnet_ms.sim.shapes import (SORTER, SORTER_SHAPES, build_shape_sorter, build_sorter_shape, carry_held,
-                                    offset_polygon, placed)
+from polarnet_ms.sim.shapes import (
+    SORTER,
+    SORTER_SHAPES,
+    build_shape_sorter,
+    build_sorter_shape,
+    carry_held,
+    offset_polygon,
+    placed,
+)
 from polarnet_ms.sim.spawn import BoundaryError, SpawnBoundary
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
@@ -111,7 +119,8 @@ def hand_points(tcp_xy, hand_yaw: float) -> tuple[np.ndarray, np.ndarray]:
 
 def sorter_gap(points) -> float:
     """Smallest gap (m) from task-frame ``points`` to the sorter's footprint."""
-    return float(np.linalg.norm(np.maximum(np.abs(np.asarray(points) - SORTER_AT) - SORTER.size / 2, 0.0), axis=1).min())
+    outside = np.maximum(np.abs(np.asarray(points) - SORTER_AT) - SORTER.size / 2, 0.0)
+    return float(np.linalg.norm(outside, axis=1).min())
 
 
 @register_task("place_shape_in_shape_sorter")

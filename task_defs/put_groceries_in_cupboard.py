@@ -23,7 +23,8 @@ Success: nothing grasped AND the item overlaps the ``success`` box on the bottom
 interior's floor area, 0.10 m tall).
 Expert (5 waypoints; RLBench's are unknown beyond wp1 being the item's grasp point): 10 cm above
 the item's grasp point, open; top-down at the grasp point (2 cm under the top, half way up
-short items), straight down (linear), close (ignore_collisions); lift to 5 cm above the entry height (ignore_collisions);
+short items), straight down (linear), close (ignore_collisions); lift to 5 cm above the entry height
+(ignore_collisions);
 the item's bottom 1.5 cm above the shelf 12 cm in front of the cupboard; straight in to 8 cm
 behind the front (linear, ignore_collisions), open. The first three are rigid in the item's frame
 (anchor: the item), the last two in the cupboard's (anchor ``cupboard``): there the hand's yaw is

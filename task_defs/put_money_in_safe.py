@@ -12,7 +12,8 @@ high, on the shelf surface, centred in the safe).
 Expert (6 waypoints; RLBench has 5): 10 cm back along the approach from the grasp, open; the
 grasp, close (linear, ignore_collisions); lift 10 cm (linear, ignore_collisions); a straight transit
 to 6 cm above the safe's top in front of it (linear: a joint-space move there can end on a branch,
-shoulder near its limit, from which the descent has no continuous IK); straight down to in front of the chosen shelf, the notes 2 cm
+shoulder near its limit, from which the descent has no continuous IK); straight down to in front of the chosen
+shelf, the notes 2 cm
 outside the front and 1.5 cm above their drop (linear); straight in onto the shelf, the notes 5 mm
 above it and their near end 2.5 cm inside the front, open (linear, ignore_collisions). The hand
 approaches along the notes' length, pitched 30 deg down, fingers closing across their width 2.5 cm
@@ -46,8 +47,16 @@ import sapien
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.blocks import build_gripped_bar
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
-from polarnet_ms.sim.lamp_and_safe import (MONEY_FRICTION, MONEY_MASS, MONEY_RGB, MONEY_SIZE, MONEY_SOLVER_ITERATIONS,
-                                           SAFE, build_safe, pitched_grasp)
+from polarnet_ms.sim.lamp_and_safe import (
+    MONEY_FRICTION,
+    MONEY_MASS,
+    MONEY_RGB,
+    MONEY_SIZE,
+    MONEY_SOLVER_ITERATIONS,
+    SAFE,
+    build_safe,
+    pitched_grasp,
+)
 from polarnet_ms.sim.poses import about_z, task_local, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary
 from polarnet_ms.sim.waypoints import Waypoint

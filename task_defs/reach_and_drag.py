@@ -25,7 +25,8 @@ deg); it then sags 1-5 deg (friction 1.0). Each of the last three poses is compu
 stick's pose in the hand just before the move; the reset's reachability check, which runs before
 the grasp, assumes the usual 2.5 deg sag and, to absorb the error of that prediction, keeps 0.15 rad
 from the joint limits and 3 cm of reach in hand (the drag ends far from the robot when the task is
-turned about; without the margins 2 of 25 evaluation episodes met a joint limit or the edge of reach). Lowering and dragging are straight lines (``linear``):
+turned about; without the margins 2 of 25 evaluation episodes met a joint limit or the edge of reach).
+Lowering and dragging are straight lines (``linear``):
 a joint-space move swings the stick over the cube or presses it into the table. The drag ignores
 collisions: our planner counts the held stick as part of the hand (RLBench's does not) and the
 stick must touch the cube to drag it. Grasp heights put the stick between the finger pads (our
@@ -58,7 +59,8 @@ CUBE_EDGE, CUBE_MASS, CUBE_RGB = 0.08, 0.512, (0.85, 0.85, 1.0)
 CUBE_XY, CUBE_YAW = (0.106, -0.150), np.deg2rad(-80.0)
 STICK_LENGTH, STICK_WIDTH, STICK_MASS, STICK_RGB = 0.36, 0.0128, 0.059, (0.45, 0.30, 0.18)
 STICK_FRICTION = 1.0
-STICK_SOLVER_ITERATIONS = 60  # PhysX position iterations for the stick's island (the scene's 15 let it creep in the grip)
+# PhysX position iterations for the stick's island (the scene's 15 let it creep in the grip)
+STICK_SOLVER_ITERATIONS = 60
 STICK_SAG = np.deg2rad(2.5)   # the far end's usual sag in the grip (1-5 deg) when the carried poses are computed
 # The stick's centre and the task-frame direction of its lower end: it rests on the table and the cube's edge.
 STICK_CENTRE = (0.145, -0.021, 0.058)

@@ -167,4 +167,5 @@ class StackCups(RLBenchEnv):
             release = sapien.Pose(target - offset, grasp.q)
             yield Waypoint(release, gripper=1.0, ignore_collisions=True, linear=True, name="release", anchor=base)
             if cup is not last:
-                yield Waypoint(raised(release, BACK_UP), ignore_collisions=True, linear=True, name="back_up", anchor=base)
+                yield Waypoint(raised(release, BACK_UP), ignore_collisions=True, linear=True, name="back_up",
+                               anchor=base)

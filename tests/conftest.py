@@ -25,7 +25,8 @@ def make_env():
 
     def get(task: str):
         if task not in cache:
-            cache[task] = TrajectoryRecorder(gym.make(task_defs.env_id(task), obs_mode="state", sim_backend="physx_cpu"))
+            env = gym.make(task_defs.env_id(task), obs_mode="state", sim_backend="physx_cpu")
+            cache[task] = TrajectoryRecorder(env)
         return cache[task]
 
     yield get

@@ -9,9 +9,9 @@ one ``error:`` line naming what is wrong, writes nothing, and runs nothing from 
 from __future__ import annotations
 
 import os
-from pathlib import Path
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 import torch

@@ -82,6 +82,7 @@ def test_missing_corrupt_and_foreign_datasets_are_clear_errors(tmp_path):
         DemoDataset(tmp_path)
     with h5py.File(tmp_path / "trajectory.h5", "w"):
         pass
-    (tmp_path / "trajectory.json").write_text(json.dumps(dict(schema="polarnet-ms/dataset/0", episodes=[], env_info={})))
+    old = dict(schema="polarnet-ms/dataset/0", episodes=[], env_info={})
+    (tmp_path / "trajectory.json").write_text(json.dumps(old))
     with pytest.raises(DatasetError, match="regenerate"):
         DemoDataset(tmp_path)

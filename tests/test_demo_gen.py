@@ -65,7 +65,8 @@ def test_resume_extends_without_redoing(small_dataset, tmp_path):
     # the same seeds as a 2-worker run over the same range: the dataset does not depend on workers
     reference = [DemoDataset(small_dataset / "push_buttons")[i].seed for i in range(3)]
     assert seeds == reference
-    np.testing.assert_array_equal(ds[2].keysteps[-1].tcp_pose, DemoDataset(small_dataset / "push_buttons")[2].keysteps[-1].tcp_pose)
+    reread = DemoDataset(small_dataset / "push_buttons")
+    np.testing.assert_array_equal(ds[2].keysteps[-1].tcp_pose, reread[2].keysteps[-1].tcp_pose)
     again = demo_gen("--task", "push_buttons", "--episodes", 3, "--out", out, "--workers", 1)
     assert "kept 3/3" in again.stdout
 

@@ -191,8 +191,8 @@ def test_whole_task_placement_keeps_the_rotated_footprint_in_the_workspace(make_
         pose, fits = env._sample_task_pose(np.random.default_rng(seed))
         world = corners @ pose.to_transformation_matrix()[:3, :3].T + pose.p
         assert fits
-        assert world[:, 0].min() >= base_env.WORKSPACE_X[0] - 1e-9 and world[:, 0].max() <= base_env.WORKSPACE_X[1] + 1e-9
-        assert world[:, 1].min() >= base_env.WORKSPACE_Y[0] - 1e-9 and world[:, 1].max() <= base_env.WORKSPACE_Y[1] + 1e-9
+        for axis, (lo, hi) in enumerate((base_env.WORKSPACE_X, base_env.WORKSPACE_Y)):
+            assert world[:, axis].min() >= lo - 1e-9 and world[:, axis].max() <= hi + 1e-9
         yaws.append(2 * np.arctan2(pose.q[3], pose.q[0]))
     assert np.ptp(np.cos(yaws)) > 1.0              # both orientations that fit occur (about yaw 0 and pi)
 

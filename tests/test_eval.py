@@ -74,7 +74,7 @@ def test_expert_beats_noop_on_every_task(expert_run, tmp_path, capsys):
     assert table[0] == "| task | expert | noop |" and len(table) == 2 + len(task_defs.TASKS) + 2
     assert table[-1] == "| collisions | check | check |"
     drawer = next(line for line in table if line.startswith("| open_drawer |"))
-    assert drawer.endswith(f"| 0 % (0/4); max_steps 4 |") and drawer.count("/4)") == 2
+    assert drawer.endswith("| 0 % (0/4); max_steps 4 |") and drawer.count("/4)") == 2
     assert compare.main([str(tmp_path / "missing")]) == 2
     assert "report.json not found" in capsys.readouterr().err
 
@@ -169,7 +169,8 @@ def test_an_episode_that_raises_is_no_outcome(tmp_path, monkeypatch, capsys):
     assert text.startswith("Traceback") and "no/such/checkpoint.pt" in text
     report = json.loads((out / "report.json").read_text())
     drawer = report["per_task"]["open_drawer"]
-    assert (drawer["n"], drawer["errors"], drawer["failures_by_reason"], report["errors"]) == (2, 1, {"max_steps": 2}, 1)
+    counts = (drawer["n"], drawer["errors"], drawer["failures_by_reason"], report["errors"])
+    assert counts == (2, 1, {"max_steps": 2}, 1)
     assert "raised an error" in (out / "report.md").read_text()
     # resumed: only the episode that raised runs again (and raises again)
     assert mtmv_module.main(args + ["--allow-errors"]) == 0

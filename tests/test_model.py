@@ -10,11 +10,20 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from polarnet_ms.model import build_polarnet
-from polarnet_ms.model.rotation import quat_to_euler_xyz
-from polarnet_ms.model.geometry import (Geometry, _torch_geometry, ball_query, ball_query_numpy, build_geometry,
-                                        farthest_point_sample, fps_numpy, pairwise_sq_dist, three_nn_numpy,
-                                        three_nn_weights)
+from polarnet_ms.model.geometry import (
+    Geometry,
+    _torch_geometry,
+    ball_query,
+    ball_query_numpy,
+    build_geometry,
+    farthest_point_sample,
+    fps_numpy,
+    pairwise_sq_dist,
+    three_nn_numpy,
+    three_nn_weights,
+)
 from polarnet_ms.model.pointnext import LinearBN, SetAbstraction
+from polarnet_ms.model.rotation import quat_to_euler_xyz
 
 
 def brute_fps(p: np.ndarray, m: int) -> list[int]:
@@ -199,7 +208,8 @@ def _fit_fixed_batch(precision_bf16: bool, steps: int = 40) -> list[float]:
     opt = train.make_optimizer(model, train.TrainConfig(lr=2e-3))
     args = inputs(b=8, n=256)
     target = torch.cat([torch.rand(8, 3) * 0.4 + torch.tensor([0.0, -0.2, 0.8]),
-                        torch.nn.functional.normalize(torch.randn(8, 4, generator=torch.Generator().manual_seed(3)), dim=-1),
+                        torch.nn.functional.normalize(torch.randn(8, 4, generator=torch.Generator().manual_seed(3)),
+                                                      dim=-1),
                         (torch.arange(8) % 2).float().unsqueeze(1), (torch.arange(8) // 2 % 2).float().unsqueeze(1)], 1)
     geo = model.geometry(args[0])
     losses = []

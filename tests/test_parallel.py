@@ -76,7 +76,8 @@ def test_a_dead_worker_costs_only_its_own_job_one_retry(tmp_path, backend, job_b
 def test_evaluation_records_a_crashing_episode_and_finishes(tmp_path, monkeypatch):
     monkeypatch.setattr(mtmv, "evaluate_one", evaluate_or_die)
     out = tmp_path / "noop"
-    assert mtmv.main(["--ckpt", "noop", "--tasks", "open_drawer", "--episodes", "4", "--workers", "2", "--out", str(out)]) == 0
+    args = ["--ckpt", "noop", "--tasks", "open_drawer", "--episodes", "4", "--workers", "2", "--out", str(out)]
+    assert mtmv.main(args) == 0
     rows = sorted(map(json.loads, (out / "results.jsonl").read_text().splitlines()), key=lambda r: r["index"])
     assert [r["index"] for r in rows] == [0, 1, 2, 3]
     assert [r["reason"] == WORKER_CRASHED for r in rows] == [False, False, True, False]

@@ -6,12 +6,19 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from polarnet_ms.data.synthetic import make_episode
 from polarnet_ms.data import cache as cache_mod
 from polarnet_ms.data.cache import CacheError, build_cache, load_episode, read_meta, text_cache
 from polarnet_ms.data.episode import TABLE_TOP_Z
-from polarnet_ms.data.pointcloud import (TABLE_REMOVAL_Z, X_BBOX, PointCloudConfig, crop_mask, merge_cameras,
-                                         process_keystep, sample_points)
+from polarnet_ms.data.pointcloud import (
+    TABLE_REMOVAL_Z,
+    X_BBOX,
+    PointCloudConfig,
+    crop_mask,
+    merge_cameras,
+    process_keystep,
+    sample_points,
+)
+from polarnet_ms.data.synthetic import make_episode
 
 
 @pytest.fixture(scope="module")

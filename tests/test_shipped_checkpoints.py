@@ -1,9 +1,9 @@
 """The checkpoints shipped in checkpoints/ (docs/RESULTS.md): they load and act in an evaluation episode."""
 
-from pathlib import Path
 import shlex
 import shutil
 import subprocess
+from pathlib import Path
 
 import pytest
 import torch

@@ -44,7 +44,8 @@ def test_no_flip_remains(tmp_path, task):
     """Six demos of one variation (seeds from 0): every anchored target within a few degrees of its
     group's medoid in the anchor's frame; before the object-frame grasps, turn_tap flipped by pi in 22
     of 40 seeds."""
-    assert demo_gen(["--task", task, "--variation", "0", "--episodes", "6", "--workers", "1", "--out", str(tmp_path)]) == 0
+    args = ["--task", task, "--variation", "0", "--episodes", "6", "--workers", "1", "--out", str(tmp_path)]
+    assert demo_gen(args) == 0
     row = target_continuity.task_continuity(tmp_path / task)
     assert row["groups"] >= 2 and row["unanchored"] == 0, row
     assert row["flips"] == 0 and row["rot_deg_max"] < 10.0, row

@@ -1,4 +1,5 @@
-"""sweep_to_dustpan_of_size: success semantics and instructions against RLBench's task files. Determinism, idle success and expert success: test_envs.py, test_experts.py.
+"""sweep_to_dustpan_of_size: success semantics and instructions against RLBench's task files. Determinism, idle
+success and expert success: test_envs.py, test_experts.py.
 """
 
 import gymnasium as gym

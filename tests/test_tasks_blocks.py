@@ -1,6 +1,7 @@
 """The block-moving tasks: slide_block_to_color_target, reach_and_drag, stack_blocks.
 
-Success semantics, scene colours and every variation's instructions against RLBench's task files. Determinism, idle success and expert success of every registered
+Success semantics, scene colours and every variation's instructions against RLBench's task files. Determinism,
+idle success and expert success of every registered
 task: test_envs.py, test_experts.py.
 """
 

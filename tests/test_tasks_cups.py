@@ -9,10 +9,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import sapien
+from conftest import assert_one_mode, waypoints_in_anchor_frames
 
 import task_defs.place_cups as place_cups
 import task_defs.stack_cups as stack_cups
-from conftest import assert_one_mode, waypoints_in_anchor_frames
 from polarnet_ms.sim.cups import CUP, MUG, MUG_TREE
 
 # RLBench's colour list (rlbench/const.py), variation order

@@ -1,5 +1,5 @@
-"""put_item_in_drawer, turn_tap, close_jar, meat_off_grill: instructions verbatim (RLBench's task files), and the experts'
-waypoints rigid in the frames of the objects they act on.
+"""put_item_in_drawer, turn_tap, close_jar, meat_off_grill: instructions verbatim (RLBench's task files), and
+the experts' waypoints rigid in the frames of the objects they act on.
 
 Determinism, idle success and expert success of every registered task: test_envs.py, test_experts.py."""
 

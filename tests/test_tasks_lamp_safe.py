@@ -1,4 +1,5 @@
-"""light_bulb_in and put_money_in_safe: instructions verbatim (RLBench's light_bulb_in.py, put_money_in_safe.py), success rules
+"""light_bulb_in and put_money_in_safe: instructions verbatim (RLBench's light_bulb_in.py, put_money_in_safe.py),
+success rules
 checked with objects put in place by hand, and the geometry the experts rely on.
 
 Determinism, idle success and expert success of every registered task: test_envs.py, test_experts.py."""

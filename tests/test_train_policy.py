@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from polarnet_ms.data.dataset import DemoDataset
 from polarnet_ms import train
 from polarnet_ms.checkpoint import CheckpointError
 from polarnet_ms.data.cache import build_cache
+from polarnet_ms.data.dataset import DemoDataset
 from polarnet_ms.data.pointcloud import PointCloudConfig
 from polarnet_ms.policy import PolarNetPolicy
 
@@ -212,9 +212,11 @@ def test_export_keeps_the_policy_in_half_the_bytes(overfit, data, tmp_path):
     assert ck["weights_only"] and "optimizer" not in ck and ck["step"] == 600
     assert all(v.dtype == torch.float16 for v in ck["model"].values() if v.is_floating_point())
     assert info["bytes"] < 0.6 * overfit.stat().st_size / 3           # Adam's two moments and fp32 gone
-    full, half = PolarNetPolicy.from_checkpoint(str(overfit)), PolarNetPolicy.from_checkpoint(str(tmp_path / "shipped.pt"))
+    full = PolarNetPolicy.from_checkpoint(str(overfit))
+    half = PolarNetPolicy.from_checkpoint(str(tmp_path / "shipped.pt"))
     for k in range(3):
-        a, b = full.act(eps[0].keysteps[k], eps[0].instructions[0], k), half.act(eps[0].keysteps[k], eps[0].instructions[0], k)
+        keystep, instruction = eps[0].keysteps[k], eps[0].instructions[0]
+        a, b = full.act(keystep, instruction, k), half.act(keystep, instruction, k)
         assert np.linalg.norm(a[:3] - b[:3]) < 0.005 and a[7] == b[7]
     assert export.main(["--ckpt", str(tmp_path / "missing.pt"), "--out", str(tmp_path / "x.pt")]) == 2
 
@@ -273,7 +275,8 @@ def test_instruction_sensitivity_measures_how_far_the_instruction_moves_the_targ
     from pathlib import Path
     from types import SimpleNamespace
 
-    spec = importlib.util.spec_from_file_location("training_report", Path(__file__).parents[1] / "scripts" / "training_report.py")
+    script = Path(__file__).parents[1] / "scripts" / "training_report.py"
+    spec = importlib.util.spec_from_file_location("training_report", script)
     report = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(report)
 

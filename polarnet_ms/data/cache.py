@@ -14,8 +14,8 @@ Layout of a cache directory (default ``<dataset>/polarnet_cache/pc-<config key>/
 
 from __future__ import annotations
 
-from dataclasses import asdict
 import json
+from dataclasses import asdict
 from pathlib import Path
 from typing import Sequence
 
@@ -75,7 +75,8 @@ def read_meta(out: str | Path) -> dict:
     except (json.JSONDecodeError, UnicodeDecodeError):
         raise CacheError(f"corrupt cache metadata {path}") from None
     if meta.get("version") != CACHE_VERSION:
-        raise CacheError(f"cache {out} has version {meta.get('version')}, expected {CACHE_VERSION}; delete it to rebuild")
+        raise CacheError(f"cache {out} has version {meta.get('version')}, expected {CACHE_VERSION}; "
+                         "delete it to rebuild")
     return meta
 
 
@@ -96,8 +97,10 @@ def read_text_table(path: str | Path) -> dict[str, torch.Tensor]:
     try:
         table = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # a foreign pickle (UnpicklingError), a truncated file, ...
-        raise CacheError(f"cannot read {path} ({type(e).__name__}): delete it to encode the instructions again") from None
-    if not isinstance(table, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in table.items()):
+        raise CacheError(f"cannot read {path} ({type(e).__name__}): "
+                         "delete it to encode the instructions again") from None
+    if not isinstance(table, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
+                                              for k, v in table.items()):
         raise CacheError(f"{path} is not a table of instruction features: delete it to encode the instructions again")
     return table
 

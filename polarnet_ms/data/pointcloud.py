@@ -1,10 +1,12 @@
-"""Keystep observation -> PolarNet point cloud (PolarNet's `polarnet/preprocess/generate_pcd_dataset_keysteps.py`), the same code in training and evaluation.
+"""Keystep observation -> PolarNet point cloud (PolarNet's
+`polarnet/preprocess/generate_pcd_dataset_keysteps.py`), the same code in training and evaluation.
 
 Pipeline per keystep:
   1. merge the chosen cameras' world-frame points (+ rgb), dropping pixels with no depth;
   2. crop to the workspace box (background removal) and, unless the task keeps it, remove the table:
      keep z > TABLE_REMOVAL_Z. One rule for every task in training and evaluation (the official
-     offline script crops only inside its table-removal branch, so its train and test clouds differ). If nothing survives, the uncropped cloud is used (as the official evaluation does);
+     offline script crops only inside its table-removal branch, so its train and test clouds differ).
+     If nothing survives, the uncropped cloud is used (as the official evaluation does);
   3. centre = gripper xyz (or the cropped cloud's mean); radius = farthest cropped, pre-voxel point;
   4. 1 cm voxel grid (open3d), averaged position and colour;
   5. features [xyz_n(3) | rgb in [-1,1] (3) | normal (3) | height above table, m (1)], optional parts
@@ -19,9 +21,9 @@ averaging cannot leave table points behind (RLBench's 0.76 is 8 mm above its own
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
 import hashlib
 import json
+from dataclasses import asdict, dataclass
 
 import numpy as np
 

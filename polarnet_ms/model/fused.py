@@ -85,7 +85,7 @@ class _SAChain(torch.autograd.Function):
         dev = pf.device
         rk, mid, c = gidx.numel(), w0.shape[0], w1.shape[0]
         r = rk // k
-        sign = torch.where(gt >= 0, 1.0, -1.0).to(w1.dtype)                            # (C,): the tail max as a max (module doc)
+        sign = torch.where(gt >= 0, 1.0, -1.0).to(w1.dtype)  # (C,): the tail max as a max (module doc)
         with torch.autocast(dev.type, enabled=False):
             pf_, dp_ = pf.to(dt), dp.to(dt)
             wdp_t, w0_t = w_dp.to(dt).t(), w0.to(dt).t()
@@ -96,7 +96,7 @@ class _SAChain(torch.autograd.Function):
 
             def first(a, b):                                                            # h1 rows a:b
                 h1 = torch.index_select(pf_, 0, gidx[a:b])
-                return torch.addmm(h1, dp_[a:b], wdp_t, out=h1)                          # (addmm_ escapes the FLOP counter)
+                return torch.addmm(h1, dp_[a:b], wdp_t, out=h1)  # (addmm_ escapes the FLOP counter)
 
             mom = _Moments(mid, sd, dev)
             for a, b in blocks:
@@ -155,7 +155,7 @@ class _SAChain(torch.autograd.Function):
 
             def first(a, b):
                 h1 = torch.index_select(pf_, 0, gidx[a:b])
-                return torch.addmm(h1, dp_[a:b], wdp_t, out=h1)                          # (addmm_ escapes the FLOP counter)
+                return torch.addmm(h1, dp_[a:b], wdp_t, out=h1)  # (addmm_ escapes the FLOP counter)
 
             # the tail: dy' = u + c0t + c1t (y' - mean'), then dW1' and dh; dz0 = dh through the ReLU
             ga = g * gt.abs().to(sd)

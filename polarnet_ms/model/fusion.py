@@ -1,7 +1,9 @@
-"""Multimodal fusion at the coarsest level (PolarNet, CoRL 2023; official `polarnet/models/`): 128 point tokens attend to each other and,
+"""Multimodal fusion at the coarsest level (PolarNet, CoRL 2023; official `polarnet/models/`): 128 point
+tokens attend to each other and,
 by cross-attention, to the instruction's token features.
 
-Point tokens: ctx = Linear(16w -> 8w)(f4) (the reference's 1x1 Conv1d) + PE_step(t) + ActionEmbedding(gripper state) + Linear(3 -> 8w)(p4).
+Point tokens: ctx = Linear(16w -> 8w)(f4) (the reference's 1x1 Conv1d) + PE_step(t)
++ ActionEmbedding(gripper state) + Linear(3 -> 8w)(p4).
 
 The transformer is ``nn.TransformerDecoder`` (its parameters, its self-attention and feed-forward blocks);
 its cross-attention to the L text tokens is computed with the query and output projections moved onto

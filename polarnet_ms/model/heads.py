@@ -8,7 +8,6 @@ The same MLP can also predict PerAct's ignore-collisions flag, a logit trained l
 
 from __future__ import annotations
 
-import torch
 import torch.nn as nn
 import torch.nn.functional as F
 

@@ -1,4 +1,5 @@
-"""PointNeXt-S encoder/decoder as PolarNet uses it (PolarNet's PointNeXt-S c64 U-Net; PointNeXt, NeurIPS 2022), in plain vectorised torch.
+"""PointNeXt-S encoder/decoder as PolarNet uses it (PolarNet's PointNeXt-S c64 U-Net; PointNeXt, NeurIPS 2022),
+in plain vectorised torch.
 
 The sampling and grouping indices come from ``geometry.build_geometry`` (inside the model's forward,
 or ahead of time in the data loader's workers) as a ``Geometry``.

@@ -5,7 +5,8 @@
     fused = [f4 ‖ ctx] (B, M, 24w) ──4 FP──► f0' (B, N, w) ──► PositionHead ─► xyz (world m)
     fused ──max over M──► RotationOpenHead ─► quaternion xyzw, open logit (, ignore-collisions logit)
 
-Features are channels-last throughout. Input channels 0..2 are the normalised positions ((xyz - center) / radius); the other channels are the
+Features are channels-last throughout. Input channels 0..2 are the normalised positions ((xyz - center) / radius);
+the other channels are the
 optional features of ``polarnet_ms.data.pointcloud`` (rgb, normal, height).
 """
 
@@ -17,8 +18,8 @@ import torch
 import torch.nn as nn
 
 from .fusion import Fusion
-from .heads import PositionHead, RotationOpenHead
 from .geometry import Geometry, build_geometry
+from .heads import PositionHead, RotationOpenHead
 from .pointnext import PointNextDecoder, PointNextEncoder
 
 

@@ -1,4 +1,5 @@
-"""Frozen instruction encoders returning per-token features (PolarNet uses CLIP's text tokens), loaded from local files only.
+"""Frozen instruction encoders returning per-token features (PolarNet uses CLIP's text tokens), loaded from
+local files only.
 
 - "clip":   HF ``CLIPTextModel`` last_hidden_state, every token BOS..EOS, 512-d (the paper's encoder);
             ``path`` is a local directory or an already-cached hub name (``openai/clip-vit-base-patch32``).

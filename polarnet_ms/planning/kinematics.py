@@ -28,7 +28,8 @@ class PandaKinematics:
         return self.robot.pose.sp
 
     def within_limits(self, q: np.ndarray) -> bool:
-        return bool(np.all(q[:ARM_DOF] >= self.lower[:ARM_DOF] - 1e-6) and np.all(q[:ARM_DOF] <= self.upper[:ARM_DOF] + 1e-6))
+        arm = q[:ARM_DOF]
+        return bool(np.all(arm >= self.lower[:ARM_DOF] - 1e-6) and np.all(arm <= self.upper[:ARM_DOF] + 1e-6))
 
     def _wrap_into_limits(self, q: np.ndarray) -> np.ndarray | None:
         q = q.copy()

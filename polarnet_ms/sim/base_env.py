@@ -25,7 +25,6 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.types import SimConfig
 
 from polarnet_ms.data.episode import CAMERAS, TABLE_TOP_Z, CameraFrame, Keystep
-
 from polarnet_ms.planning.feasibility import waypoints_reachable
 from polarnet_ms.planning.kinematics import PandaKinematics
 
@@ -204,7 +203,8 @@ class RLBenchEnv(BaseEnv):
             raise VariationError(f"{self.task_name}: variation {variation} out of range "
                                  f"0..{self.variation_count - 1}")
         self.agent.reset(REST_QPOS)
-        self.agent.robot.set_joint_drive_targets(torch.tensor(REST_QPOS, dtype=torch.float32)[None], self.agent.robot.active_joints)
+        self.agent.robot.set_joint_drive_targets(torch.tensor(REST_QPOS, dtype=torch.float32)[None],
+                                                 self.agent.robot.active_joints)
         check_rng = np.random.default_rng([seed, 1])  # IK restarts must not shift the episode's draws
         # RLBench retries a placement its demo cannot reach and raises after PLACEMENT_TRIES; here the
         # last placement is kept and flagged, so callers record it (reason "reset_infeasible").

@@ -2,7 +2,8 @@
 
 A condition is built in a task's ``init_episode`` and called with no arguments; it returns whether it
 holds now. Conditions that compare with the initial state (joint values) take it in ``start()``, which
-the environment calls once the scene has settled after the reset, before the first action. Stateful sets (ordered) keep their
+the environment calls once the scene has settled after the reset, before the first action. Stateful sets
+(ordered) keep their
 progress for the episode, as RLBench's ``ConditionSet(order_matters=True)`` does.
 """
 

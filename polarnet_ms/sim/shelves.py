@@ -161,7 +161,8 @@ class GroceryShape:
         return self.size[2] - min(0.02, self.size[2] / 2)
 
 
-# RLBench order (`rlbench/tasks/put_groceries_in_cupboard.py`). Sizes are ours (RLBench's models are unavailable): YCB-like items
+# RLBench order (`rlbench/tasks/put_groceries_in_cupboard.py`). Sizes are ours (RLBench's models are
+# unavailable): YCB-like items
 # scaled to the Panda's 8 cm opening.
 GROCERIES = {
     "crackers": GroceryShape("box", (0.12, 0.05, 0.14), (0.85, 0.27, 0.12), 0.20),
@@ -209,7 +210,8 @@ class CupboardShape:
     ``interior_height`` tall, room for the hand, wrist and forearm above an item set on the shelf.
     The roof and the sides stand ``recess`` behind the shelf's front edge, clear of the Panda's hand
     at its start pose (at the roof's height, up to 3.2 cm behind the shelf's front for the placements
-    the workspace allows: a roof flush with the front touched it in every scene). Its back is open above a ``back_lip`` tall rail, so the
+    the workspace allows: a roof flush with the front touched it in every scene). Its back is open above a
+    ``back_lip`` tall rail, so the
     front camera (behind it) sees through."""
     front_x: float = 0.08
     depth: float = 0.26
