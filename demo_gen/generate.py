@@ -179,7 +179,10 @@ def run_task(job: TaskJob, pool: WorkerPool) -> dict:
         bar.close()
         log.close()
     parts = sorted(job.parts_dir.glob("seed_*.h5"))
-    extra = dict(task=job.task, settings=job.settings())
+    import task_defs
+
+    extra = dict(task=job.task, keeps_table_points=task_defs.task_class(job.task).keeps_table_points,
+                 settings=job.settings())
     total = merge_parts(job.task_dir, parts, env_info(job.task), extra) if parts else len(kept)
     summary = _summary(job, rows, total, time.perf_counter() - start, pool.workers)
     write_json(job.task_dir / "summary.json", summary)

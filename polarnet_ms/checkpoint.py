@@ -94,6 +94,9 @@ def check_keys(ck: dict, path, required: dict[str, type]) -> None:
              if not isinstance(ck[k], t) or (t is int and isinstance(ck[k], bool))]
     if not all(isinstance(t, str) for t in ck["tasks"]) or not ck["tasks"]:
         wrong.append("tasks is not a list of task names")
+    table = ck.get("keeps_table_points", {})  # absent in checkpoints written before it was recorded
+    if not isinstance(table, dict) or not all(isinstance(k, str) and isinstance(v, bool) for k, v in table.items()):
+        wrong.append("keeps_table_points is not a dict of task name -> bool")
     if not all(isinstance(ck["text_encoder"].get(k), str) for k in ("name", "path")):
         wrong.append("text_encoder lacks name/path")
     if not all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in ck["model"].items()):

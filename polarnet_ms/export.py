@@ -19,8 +19,8 @@ import torch
 
 from .checkpoint import CheckpointError, atomic_save, load_checkpoint
 
-KEEP = ("schema", "step", "wall_s", "paused_s", "model_config", "train_config", "pointcloud", "tasks", "text_encoder",
-        "versions")
+KEEP = ("schema", "step", "wall_s", "paused_s", "model_config", "train_config", "pointcloud", "tasks",
+        "keeps_table_points", "text_encoder", "versions")
 
 
 def export(src: str | Path, out: str | Path, dtype: torch.dtype = torch.float16) -> dict:

@@ -6,8 +6,9 @@
     # collision head (pose and open state only, as the paper's model)
 
 Preprocessing is ``polarnet_ms.data.pointcloud`` with the checkpoint's config, as in training. ``task``
-selects the table rule (TASKS_KEEP_TABLE); it defaults to the checkpoint's task when it was trained on
-one. The 2048-point sample is drawn from a generator seeded per call with ``(seed, step_id)``.
+selects the table rule (the task's ``keeps_table_points``, as the checkpoint recorded it); it defaults to
+the checkpoint's task when it was trained on one. The 2048-point sample is drawn from a generator seeded per
+call with ``(seed, step_id)``.
 
 ``precision="auto"`` runs the network's matrix multiplies in bfloat16 (autocast) where the hardware
 has native bf16 (CUDA, or CPUs with AVX512-BF16/AMX): ~1.6x faster on this CPU, predictions within
@@ -25,13 +26,16 @@ from .data.pointcloud import PointCloudConfig, process_keystep, sample_points
 from .model.polarnet import PolarNet, PolarNetConfig
 from .model.text_encoder import TextEncoder
 from .precision import use_bf16
+from .task_facts import keeps_table_points
 
 
 class PolarNetPolicy:
     def __init__(self, model: PolarNet, pc: PointCloudConfig, text_encoder: dict, tasks: list[str],
-                 device: str = "cpu", seed: int = 0, precision: str = "auto"):
+                 device: str = "cpu", seed: int = 0, precision: str = "auto",
+                 keeps_table: dict[str, bool] | None = None):
         self.model = model.to(device).eval()
         self.pc, self.text_spec, self.tasks = pc, text_encoder, tasks
+        self.keeps_table = dict(keeps_table or {})  # task -> keeps_table_points; absent: the task's class says
         self.device, self.seed = torch.device(device), seed
         self.bf16 = use_bf16(precision, self.device)
         self._encoder: TextEncoder | None = None
@@ -48,7 +52,8 @@ class PolarNetPolicy:
             raise CheckpointError(f"checkpoint {path} does not match this model code: "
                                   f"{str(e).splitlines()[0]}") from None
         pc = dict(ck["pointcloud"], cameras=tuple(ck["pointcloud"]["cameras"]))
-        return cls(model, PointCloudConfig(**pc), ck["text_encoder"], ck["tasks"], device, seed, precision)
+        return cls(model, PointCloudConfig(**pc), ck["text_encoder"], ck["tasks"], device, seed, precision,
+                   ck.get("keeps_table_points"))
 
     def tokens(self, instruction: str) -> torch.Tensor:
         """(L, D) token features, encoded once per string."""
@@ -64,7 +69,7 @@ class PolarNetPolicy:
             if len(set(self.tasks)) != 1:
                 raise ValueError(f"checkpoint was trained on {sorted(set(self.tasks))}: pass task=")
             task = self.tasks[0]
-        cloud = process_keystep(keystep, task, self.pc)
+        cloud = process_keystep(keystep, keeps_table_points(task, self.keeps_table.get(task)), self.pc)
         rng = np.random.default_rng([self.seed, step_id])
         fts = torch.from_numpy(sample_points(cloud.fts, self.pc.npoints, rng))[None]   # (1, N, C)
         state = torch.tensor([[*keystep.tcp_pose, keystep.gripper_open]], dtype=torch.float32)  # (1, 8)

@@ -54,6 +54,7 @@ from .model.rotation import euler_bins
 from .model.text_encoder import TextEncoder, pad_tokens
 from .precision import PRECISIONS, choose
 from .provenance import versions
+from .task_facts import keeps_table_points
 
 
 class TrainError(Exception):
@@ -141,7 +142,7 @@ def prepare_caches(dirs: list[str], cfg: TrainConfig, build: bool = True) -> lis
             cache = cache_dir_for(d, pc, cfg.cache_root or None)
             if build and not (cache / "meta.json").exists():
                 ds = DemoDataset(d)
-                build_cache(ds, ds.task, cache, pc)
+                build_cache(ds, ds.task, cache, pc, keeps_table_points(ds.task, ds.keeps_table_points))
         meta = read_meta(cache)
         built = dict(meta["pointcloud"], cameras=tuple(meta["pointcloud"]["cameras"]))
         if PointCloudConfig(**built).key() != pc.key():
@@ -329,13 +330,15 @@ def lr_factor(step: int, cfg: TrainConfig, rewarm_from: int | None = None) -> fl
 
 
 def save_checkpoint(path: Path, model, optimizer, step: int, cfg: TrainConfig, tasks: list[str], text_path: str,
-                    wall_s: float = 0.0, paused_s: float = 0.0):
+                    wall_s: float = 0.0, paused_s: float = 0.0, keeps_table: dict[str, bool] | None = None):
     """``wall_s``: training wall time up to this step, summed over resumed runs, without the time the
-    process was stopped; ``paused_s``: that stopped time (seconds; polarnet_ms/clock.py)."""
+    process was stopped; ``paused_s``: that stopped time (seconds; polarnet_ms/clock.py); ``keeps_table``:
+    each task's ``keeps_table_points`` (the policy's table rule; a task left out falls back to its class)."""
     raw = model.module if hasattr(model, "module") else model
     atomic_save({"schema": CHECKPOINT_SCHEMA, "step": step, "wall_s": wall_s, "paused_s": paused_s,
                  "model_config": asdict(raw.cfg),
                  "train_config": asdict(cfg), "pointcloud": asdict(cfg.pointcloud()), "tasks": tasks,
+                 "keeps_table_points": dict(keeps_table or {}),
                  "text_encoder": {"name": cfg.text_encoder, "path": text_path},
                  "versions": versions(), "model": raw.state_dict(), "optimizer": optimizer.state_dict(),
                  "torch_rng": torch.get_rng_state()}, path)
@@ -602,6 +605,7 @@ def train(cfg: TrainConfig, given: set[str] | None = None) -> dict:
     val_every = cfg.val_every or cfg.save_every
     writer = SummaryWriter(str(out / "tb")) if rank == 0 else None
     tasks = [meta["task"] for _, meta in caches]
+    keeps_table = {meta["task"]: keeps_table_points(meta["task"], meta.get("keeps_table_points")) for _, meta in caches}
     model.train()
     step = start
     stop = min(cfg.stop_after or cfg.num_steps, cfg.num_steps)  # the schedule still runs to num_steps
@@ -642,10 +646,11 @@ def train(cfg: TrainConfig, given: set[str] | None = None) -> dict:
                 jsonlog.append_row(f, {"step": step, **metrics})
         if rank == 0 and (step % cfg.save_every == 0 or step == stop):
             times = dict(wall_s=wall_before + clock.running_s(), paused_s=paused_before + clock.paused_s)
-            save_checkpoint(ckpt_path, model, optimizer, step, cfg, tasks, cfg.text_encoder_path, **times)
+            save_checkpoint(ckpt_path, model, optimizer, step, cfg, tasks, cfg.text_encoder_path, **times,
+                            keeps_table=keeps_table)
             if step % cfg.save_every == 0:
                 save_checkpoint(out / f"step_{step}.pt", model, optimizer, step, cfg, tasks, cfg.text_encoder_path,
-                                **times)
+                                **times, keeps_table=keeps_table)
         if step == stop:
             break
     clock.close()

@@ -89,6 +89,7 @@ def hand_rotation_between(local, world) -> np.ndarray:
 @register_task("reach_and_drag")
 class ReachAndDrag(RLBenchEnv):
     variation_count = 20
+    keeps_table_points = True
     task_bounds = ((-0.21, 0.32), (-0.45, 0.19))  # the four squares
     feasibility_joint_margin = 0.15  # rad: the carried poses are predicted before the grasp
     feasibility_reach_margin = 0.03  # m

@@ -66,6 +66,7 @@ def push_yaw(path, end: int) -> float:
 @register_task("slide_block_to_color_target")
 class SlideBlockToColorTarget(RLBenchEnv):
     variation_count = 4
+    keeps_table_points = True
     task_bounds = ((-0.27, 0.28), (-0.35, 0.20))  # the four squares and the yellow path
     feasibility_joint_margin = 0.15  # rad: a push that starts with the wrist at its limit has no straight path
 

@@ -78,6 +78,7 @@ def grasp_yaw(block_yaw: float, towards_platform: float) -> float:
 @register_task("stack_blocks")
 class StackBlocks(RLBenchEnv):
     variation_count = 60
+    keeps_table_points = True
     task_bounds = ((-0.30, 0.30), (-0.405, 0.405))  # the four spawn planes
 
     def load_task(self):

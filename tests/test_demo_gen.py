@@ -19,7 +19,7 @@ def demo_gen(*args):
 def test_dataset_contents(small_dataset):
     for task in ("open_drawer", "push_buttons"):
         ds = DemoDataset(small_dataset / task)
-        assert len(ds) == 3
+        assert len(ds) == 3 and ds.keeps_table_points is False  # the task's table rule, recorded
         summary = json.loads((small_dataset / task / "summary.json").read_text())
         assert summary["kept"] == 3 and summary["attempts"] >= 3
         assert summary["provenance"]["versions"]["mani-skill"] == "3.0.1"

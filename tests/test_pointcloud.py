@@ -35,19 +35,19 @@ def test_crop_removes_table_and_background(episode):
     xyz, _ = merge_cameras(ks, cfg.cameras)
     assert (np.abs(xyz[:, 2] - TABLE_TOP_Z) < 1e-3).sum() > 1000      # the scene has a table ...
     assert (xyz[:, 0] > X_BBOX[1]).sum() > 100                         # ... and a background wall
-    keep = crop_mask(xyz, episode.task, cfg)
+    keep = crop_mask(xyz, False, cfg)
     assert 0 < keep.sum() < 0.2 * len(xyz)
     assert (xyz[keep, 2] > TABLE_REMOVAL_Z).all() and (xyz[keep, 0] < X_BBOX[1]).all()
-    kept_table = crop_mask(xyz, "stack_blocks", cfg)                   # a task that keeps the table
+    kept_table = crop_mask(xyz, True, cfg)                   # a task that keeps the table
     assert (np.abs(xyz[kept_table, 2] - TABLE_TOP_Z) < 1e-3).sum() > 1000
     assert (xyz[kept_table, 0] < X_BBOX[1]).all()                      # bbox still applied
-    no_bg = crop_mask(xyz, episode.task, replace(cfg, remove_background=False, remove_table=False))
+    no_bg = crop_mask(xyz, False, replace(cfg, remove_background=False, remove_table=False))
     assert no_bg.all()
 
 
 def test_features_normalisation_round_trip(episode):
     ks = episode.keysteps[2]
-    cloud = process_keystep(ks, episode.task, PointCloudConfig())
+    cloud = process_keystep(ks, False, PointCloudConfig())
     assert cloud.fts.shape[1] == 10 and cloud.fts.dtype == np.float32
     np.testing.assert_allclose(cloud.center, ks.tcp_pose[:3], atol=1e-6)
     p = world(cloud)
@@ -69,13 +69,13 @@ def test_ablation_switches(episode):
     for cfg, c in [(replace(base, use_rgb=False), 7), (replace(base, use_normal=False), 7),
                    (replace(base, use_height=False), 9),
                    (replace(base, use_rgb=False, use_normal=False, use_height=False), 3)]:
-        assert cfg.in_channels == c and process_keystep(ks, episode.task, cfg).fts.shape[1] == c
+        assert cfg.in_channels == c and process_keystep(ks, False, cfg).fts.shape[1] == c
         assert cfg.key() != base.key()
-    centre = process_keystep(ks, episode.task, replace(base, origin="center"))
+    centre = process_keystep(ks, False, replace(base, origin="center"))
     xyz, _ = merge_cameras(ks, base.cameras)
-    np.testing.assert_allclose(centre.center, xyz[crop_mask(xyz, episode.task, base)].mean(0), atol=1e-5)
-    one_cam = process_keystep(ks, episode.task, replace(base, cameras=("front",)))
-    assert len(one_cam.fts) < len(process_keystep(ks, episode.task, base).fts)
+    np.testing.assert_allclose(centre.center, xyz[crop_mask(xyz, False, base)].mean(0), atol=1e-5)
+    one_cam = process_keystep(ks, False, replace(base, cameras=("front",)))
+    assert len(one_cam.fts) < len(process_keystep(ks, False, base).fts)
 
 
 def test_sample_points():
@@ -125,3 +125,13 @@ def test_minilm_text_cache(tmp_path):
     enc.one = None                                                    # a second call must not encode again
     again = text_cache(tmp_path, enc, ["close the jar"])
     assert np.array_equal(again["close the jar"].numpy(), table["close the jar"].numpy())
+
+
+def test_table_rule_as_recorded_else_from_the_task():
+    import task_defs
+    from polarnet_ms.task_facts import keeps_table_points
+
+    keeping = {name for name in task_defs.TASKS if task_defs.task_class(name).keeps_table_points}
+    assert keeping == {"slide_block_to_color_target", "reach_and_drag", "stack_blocks"}   # PolarNet's list
+    assert keeps_table_points("open_drawer", True) and not keeps_table_points("stack_blocks", False)  # recorded
+    assert keeps_table_points("stack_blocks", None) and not keeps_table_points("open_drawer", None)  # older data

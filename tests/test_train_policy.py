@@ -91,6 +91,7 @@ def test_checkpoint_round_trip_and_action_format(overfit, data):
     ck = torch.load(overfit, weights_only=True)
     assert ck["step"] == 600 and ck["schema"] == train.CHECKPOINT_SCHEMA and ck["versions"]["torch"]
     assert ck["model_config"]["text_dim"] == 384 and ck["tasks"] == ["open_drawer"]
+    assert ck["keeps_table_points"] == {"open_drawer": False}
 
 
 def test_resume_continues_from_checkpoint(data, tmp_path, capsys):

@@ -41,8 +41,10 @@ def cache_dir_for(dataset_dir: str | Path, cfg: PointCloudConfig, cache_root: st
     return root / f"pc-{cfg.key()}"
 
 
-def build_cache(episodes: Sequence[Episode], task: str, out: str | Path, cfg: PointCloudConfig) -> Path:
-    """Preprocess every episode (skipping those already written) and write meta.json."""
+def build_cache(episodes: Sequence[Episode], task: str, out: str | Path, cfg: PointCloudConfig,
+                keep_table: bool = False) -> Path:
+    """Preprocess every episode (skipping those already written) and write meta.json; ``keep_table``: the
+    task's ``keeps_table_points``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     for i in tqdm(range(len(episodes)), desc=f"point clouds {task}", unit="ep"):
@@ -50,7 +52,7 @@ def build_cache(episodes: Sequence[Episode], task: str, out: str | Path, cfg: Po
         if path.exists():
             continue
         ep = episodes[i]
-        clouds = [process_keystep(k, task, cfg) for k in ep.keysteps]
+        clouds = [process_keystep(k, keep_table, cfg) for k in ep.keysteps]
         arrays = dict(
             fts=np.concatenate([c.fts for c in clouds]),
             offsets=np.cumsum([0] + [len(c.fts) for c in clouds]).astype(np.int64),
@@ -61,7 +63,8 @@ def build_cache(episodes: Sequence[Episode], task: str, out: str | Path, cfg: Po
                                       "instructions": list(ep.instructions)})))
         with atomic_path(path) as tmp, tmp.open("wb") as f:
             np.savez(f, **arrays)
-    meta = {"version": CACHE_VERSION, "task": task, "num_episodes": len(episodes), "pointcloud": asdict(cfg)}
+    meta = {"version": CACHE_VERSION, "task": task, "keeps_table_points": keep_table, "num_episodes": len(episodes),
+            "pointcloud": asdict(cfg)}
     write_json(out / "meta.json", meta)
     return out
 

@@ -184,6 +184,7 @@ class DemoDataset:
         self.env_info = meta["env_info"]
         self.summary = {k: v for k, v in meta.items() if k not in ("episodes", "env_info", "schema")}
         self.task = meta.get("task") or (self.meta[0]["info"].get("task") if self.meta else self.path.name)
+        self.keeps_table_points: bool | None = meta.get("keeps_table_points")  # None: written before it was recorded
 
     def __len__(self) -> int:
         return len(self.meta)

@@ -3,7 +3,8 @@
 
 Pipeline per keystep:
   1. merge the chosen cameras' world-frame points (+ rgb), dropping pixels with no depth;
-  2. crop to the workspace box (background removal) and, unless the task keeps it, remove the table:
+  2. crop to the workspace box (background removal) and, unless the task keeps its table points (its
+     ``keeps_table_points``, recorded in its dataset), remove the table:
      keep z > TABLE_REMOVAL_Z. One rule for every task in training and evaluation (the official
      offline script crops only inside its table-removal branch, so its train and test clouds differ).
      If nothing survives, the uncropped cloud is used (as the official evaluation does);
@@ -34,7 +35,6 @@ Y_BBOX = (-1.0, 1.0)
 Z_BBOX = (0.2, 2.0)
 TABLE_MARGIN = 0.008
 TABLE_REMOVAL_Z = TABLE_TOP_Z + TABLE_MARGIN
-TASKS_KEEP_TABLE = frozenset({"slide_block_to_color_target", "reach_and_drag", "stack_blocks"})
 
 
 @dataclass(frozen=True)
@@ -44,7 +44,7 @@ class PointCloudConfig:
     use_normal: bool = True
     use_height: bool = True
     origin: str = "gripper"          # "gripper" | "center"
-    remove_table: bool = True        # still kept for TASKS_KEEP_TABLE
+    remove_table: bool = True        # except for a task that keeps its table points
     remove_background: bool = True  # crop to X/Y/Z_BBOX
     voxel_size: float = 0.01         # metres
     npoints: int = 2048
@@ -77,23 +77,24 @@ def merge_cameras(keystep: Keystep, cameras: tuple[str, ...]) -> tuple[np.ndarra
     return np.concatenate(xyz).astype(np.float64), np.concatenate(rgb)
 
 
-def crop_mask(xyz: np.ndarray, task: str, cfg: PointCloudConfig) -> np.ndarray:
-    """(P, 3) -> (P,) bool: inside the workspace box and (unless kept) above the table."""
+def crop_mask(xyz: np.ndarray, keep_table: bool, cfg: PointCloudConfig) -> np.ndarray:
+    """(P, 3) -> (P,) bool: inside the workspace box and (unless ``keep_table``, the task's
+    ``keeps_table_points``) above the table."""
     keep = np.ones(len(xyz), dtype=bool)
     if cfg.remove_background:
         for axis, (lo, hi) in enumerate((X_BBOX, Y_BBOX, Z_BBOX)):
             keep &= (xyz[:, axis] > lo) & (xyz[:, axis] < hi)
-    if cfg.remove_table and task not in TASKS_KEEP_TABLE:
+    if cfg.remove_table and not keep_table:
         keep &= xyz[:, 2] > TABLE_REMOVAL_Z
     return keep
 
 
-def process_keystep(keystep: Keystep, task: str, cfg: PointCloudConfig) -> VoxelCloud:
+def process_keystep(keystep: Keystep, keep_table: bool, cfg: PointCloudConfig) -> VoxelCloud:
     """Steps 1-5 of the module docstring for one keystep."""
     import open3d as o3d
 
     xyz, rgb = merge_cameras(keystep, cfg.cameras)
-    keep = crop_mask(xyz, task, cfg)
+    keep = crop_mask(xyz, keep_table, cfg)
     if keep.any():
         xyz, rgb = xyz[keep], rgb[keep]
     center = keystep.tcp_pose[:3] if cfg.origin == "gripper" else xyz.mean(0)

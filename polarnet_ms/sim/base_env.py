@@ -110,6 +110,10 @@ class RLBenchEnv(BaseEnv):
     feasibility_reach_margin: float = 0.0
     # Clearance (m) the planner keeps from obstacles; more where the arm's tracking lag meets clutter.
     planning_margin: float = 0.01
+    # PolarNet's point clouds keep the table's points for the tasks whose objects slide or lie flat on it
+    # (its preprocessing's list: slide_block_to_color_target, reach_and_drag, stack_blocks); recorded in
+    # each dataset (trajectory.json) and checkpoint.
+    keeps_table_points: bool = False
 
     # ----- hooks for tasks -------------------------------------------------------------------
     def load_task(self) -> None:
