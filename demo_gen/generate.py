@@ -19,6 +19,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from polarnet_ms.cli import check_output_dir
 from polarnet_ms.data.dataset import SCHEMA, TRAJECTORY, merge_parts
 from polarnet_ms.jsonlog import append_row, read_rows, write_json
 from polarnet_ms.parallel import WORKER_CRASHED, WorkerPool
@@ -95,13 +96,8 @@ def failed_attempt(seed: int, variation: int | None, reason: str) -> dict:
 # ----- orchestration --------------------------------------------------------------------------------
 def _prepare(job: TaskJob) -> tuple[list[dict], set[int]]:
     """Check the directory, load the attempts log; returns (attempt rows, seeds already kept)."""
-    try:
-        job.parts_dir.mkdir(parents=True, exist_ok=True)
-        probe = job.parts_dir / ".write_test"
-        probe.write_text("ok")
-        probe.unlink()
-    except OSError as exc:
-        raise GenerationError(f"cannot write to {job.task_dir} ({exc.strerror}); choose another --out") from exc
+    check_output_dir(job.task_dir, GenerationError)
+    job.parts_dir.mkdir(exist_ok=True)
     settings_path = job.task_dir / "settings.json"
     if settings_path.exists():
         previous, wanted = json.loads(settings_path.read_text()), job.settings()

@@ -28,13 +28,14 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from polarnet_ms.data.episode import TABLE_TOP_Z
+from polarnet_ms.data.episode import CAMERAS, TABLE_TOP_Z
 from polarnet_ms.planning.executor import ArmExecutor, PlanningError, planner_rng
 from polarnet_ms.planning.timing import TimingError
+from polarnet_ms.random_streams import Stream, stream_rng
 from polarnet_ms.sim.base_env import WORKSPACE_X, WORKSPACE_Y
 
 # RLBench's action check: the workspace extent + 0.2 m in x and y, z from the table up to 1 m above.
@@ -49,7 +50,7 @@ REACHED_TOLERANCE = 0.05   # m: PolarNet re-tries a move that ends farther than 
 class EpisodeConfig:
     max_steps: int = 25
     max_tries: int = 10            # PolarNet's Mover: attempts per step while > 5 cm off
-    cameras: tuple[str, ...] = ("left_shoulder", "right_shoulder", "wrist", "front")
+    cameras: tuple[str, ...] = CAMERAS
     camera_perturb: float = 0.0    # PolarNet robustness factor F: +-F cm, +-5F deg on static cameras
     instruction: str = "random"    # "random" paraphrase per episode (PolarNet) or "first" (PerAct)
     collisions: str = "check"      # check | ignore (see the module docstring)
@@ -64,7 +65,7 @@ EXECUTION_VERSION = 2
 def episode_instruction(instructions: list[str], seed: int, how: str) -> str:
     if how == "first":
         return instructions[0]
-    return instructions[int(np.random.default_rng([seed, 5]).integers(len(instructions)))]
+    return instructions[int(stream_rng(seed, Stream.INSTRUCTION).integers(len(instructions)))]
 
 
 def _inside_workspace(p: np.ndarray) -> bool:
@@ -116,30 +117,59 @@ def scripted_move(executor: ArmExecutor, action):
         return move, 1, 0
 
 
-ROW_COUNTS = ("collision_retries", "move_retries", "linear_fallbacks", "flagged_moves", "start_in_margin",
-              "start_blocked")  # per-row move counters (0 in a row without moves)
+TIME_PARTS = ("policy", "planning", "simulation", "rendering")  # where an episode's time goes (s)
 
 
-def run_episode(env, agent, task: str, seed: int, cfg: EpisodeConfig) -> dict:
-    """Returns a result row: success, reason, keysteps used, move counts, and time per component (s).
+@dataclass
+class EpisodeResult:
+    """One evaluation episode's outcome; :meth:`row` is its line in ``rows.jsonl`` (these keys, in this order).
 
     Move counts: ``moves`` by planner (linear, line, rrt), ``collision_retries`` (checked moves planned
     again unchecked), ``move_retries`` (PolarNet's re-tries while > 5 cm off), ``flagged_moves`` (moves
     whose action set ignore-collisions), ``start_in_margin`` (checked plans starting inside the margin of
     a body they do not touch) and ``start_blocked`` (checked plans whose start the checked world still
-    reports in collision, so only the unchecked retry can move)."""
+    reports in collision, so only the unchecked retry can move). An episode that ended without an outcome
+    (an exception, a dead worker) is a result with only its task, seed and reason."""
+    task: str
+    seed: int
+    variation: int | None = None
+    instruction: str | None = None
+    success: bool = False
+    reason: str = ""
+    keysteps: int = 0
+    collision_retries: int = 0
+    move_retries: int = 0
+    linear_fallbacks: int = 0
+    flagged_moves: int = 0
+    start_in_margin: int = 0
+    start_blocked: int = 0
+    moves: dict = field(default_factory=dict)
+    wall_s: float = 0.0
+    time_s: dict = field(default_factory=lambda: dict.fromkeys(TIME_PARTS, 0.0))
+
+    def row(self) -> dict:
+        return asdict(self)
+
+
+def run_episode(env, agent, task: str, seed: int, cfg: EpisodeConfig) -> dict:
+    """Returns the episode's result row (:class:`EpisodeResult`): success, reason, keysteps used, move
+    counts, and time per component (s)."""
     base = env.unwrapped
-    clock = dict(policy=0.0, planning=0.0, simulation=0.0, rendering=0.0)
-    counts = dict.fromkeys(ROW_COUNTS, 0)
+    clock = dict.fromkeys(TIME_PARTS, 0.0)
     start = time.perf_counter()
+
+    def ended(result: EpisodeResult) -> dict:
+        result.wall_s, result.time_s = time.perf_counter() - start, {k: round(v, 4) for k, v in clock.items()}
+        return result.row()
+
     env.reset(seed=seed)
     if cfg.camera_perturb:
-        base.perturb_static_cameras(np.random.default_rng([seed, 4]), cfg.camera_perturb)
+        base.perturb_static_cameras(stream_rng(seed, Stream.CAMERA_PERTURBATION), cfg.camera_perturb)
     instruction = episode_instruction(type(base).instructions(base.variation), seed, cfg.instruction)
+    result = EpisodeResult(task, seed, base.variation, instruction)
     if not base.reset_feasible:  # RLBench would have raised at reset: not the policy's failure
-        return dict(task=task, seed=seed, variation=base.variation, instruction=instruction, success=False,
-                    reason="reset_infeasible", keysteps=0, **counts, moves={},
-                    wall_s=time.perf_counter() - start, time_s={k: round(v, 4) for k, v in clock.items()})
+        result.reason = "reset_infeasible"
+        return ended(result)
     agent.reset(env, task, instruction)
     executor = make_executor(env, seed)
     clock["simulation"] += time.perf_counter() - start
@@ -167,15 +197,15 @@ def run_episode(env, agent, task: str, seed: int, cfg: EpisodeConfig) -> dict:
                 else:
                     report, retried, fell_back = reach_pose(executor, action.pose, cfg.collisions,
                                                             action.ignore_collisions)
-                counts["collision_retries"] += retried
-                counts["linear_fallbacks"] += fell_back
-                counts["flagged_moves"] += bool(action.ignore_collisions)
+                result.collision_retries += retried
+                result.linear_fallbacks += fell_back
+                result.flagged_moves += bool(action.ignore_collisions)
                 moves[report.planner] += 1
                 clock["planning"] += (report.timings_ms["plan"] + report.timings_ms["timing"]) / 1e3
                 clock["simulation"] += report.timings_ms["execute"] / 1e3
                 if executor.success_seen or report.tcp_error <= REACHED_TOLERANCE:
                     break
-                counts["move_retries"] += 1
+                result.move_retries += 1
         except PlanningError as exc:
             reason, failed = f"planning_{exc.reason}", True
             break
@@ -197,10 +227,8 @@ def run_episode(env, agent, task: str, seed: int, cfg: EpisodeConfig) -> dict:
             if executor.success_seen:
                 break
         clock["simulation"] += time.perf_counter() - t
-    success = executor.success_seen and not failed
-    counts["start_in_margin"] = executor.start_checks["in_margin"]
-    counts["start_blocked"] = executor.start_checks["blocked"]
-    return dict(task=task, seed=seed, variation=base.variation, instruction=instruction, success=success,
-                reason="success" if success else reason, keysteps=steps, **counts, moves=dict(moves),
-                wall_s=time.perf_counter() - start,
-                time_s={k: round(v, 4) for k, v in clock.items()})
+    result.success = executor.success_seen and not failed
+    result.reason, result.keysteps, result.moves = "success" if result.success else reason, steps, dict(moves)
+    result.start_in_margin = executor.start_checks["in_margin"]
+    result.start_blocked = executor.start_checks["blocked"]
+    return ended(result)

@@ -28,8 +28,10 @@ import traceback
 from dataclasses import asdict
 from pathlib import Path
 
+from polarnet_ms.cli import check_output_dir, run_command
+from polarnet_ms.data.episode import CAMERAS as ALL_CAMERAS
+
 TEST_SEED_START = 1_000_000
-ALL_CAMERAS = ("left_shoulder", "right_shoulder", "wrist", "front")
 
 
 class EvalError(RuntimeError):
@@ -88,11 +90,9 @@ def evaluate_one(spec: str, task: str, index: int, seed: int, cfg: dict, cameras
 def failed_row(task: str, index: int, seed: int, reason: str) -> dict:
     """The result row of an episode that ended without an outcome (an exception, a dead worker): reason
     ``reason``, nothing measured, the keys of every other row."""
-    from eval.harness import ROW_COUNTS
+    from eval.harness import EpisodeResult
 
-    return dict(task=task, seed=seed, variation=None, instruction=None, success=False, reason=reason, keysteps=0,
-                **dict.fromkeys(ROW_COUNTS, 0), moves={}, wall_s=0.0,
-                time_s=dict(policy=0.0, planning=0.0, simulation=0.0, rendering=0.0), index=index)
+    return dict(EpisodeResult(task, seed, reason=reason).row(), index=index)
 
 
 def keep_traceback(out: Path, row: dict) -> dict:
@@ -186,13 +186,7 @@ def _validate(args) -> tuple[list[str], list[str] | None, Path]:
     ckpt = Path(args.ckpt)
     name = args.ckpt if args.ckpt in BUILTIN_AGENTS else "-".join(filter(None, [ckpt.parent.name, ckpt.stem]))
     out = args.out or Path("runs/eval") / f"{name}-{args.collisions}"
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write_test"
-        probe.write_text("ok")
-        probe.unlink()
-    except OSError as exc:
-        raise EvalError(f"cannot write to {out} ({exc.strerror}); choose another --out") from None
+    check_output_dir(out, EvalError)
     return tasks, cameras, out
 
 
@@ -260,7 +254,6 @@ def run(args) -> dict:
 def main(argv=None) -> int:
     args = parse_args(argv)
     import task_defs
-    from polarnet_ms.cli import run_command
     from polarnet_ms.sim.render import RendererError, check_renderer
 
     def evaluate() -> None:

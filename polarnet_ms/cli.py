@@ -1,9 +1,11 @@
 """How the command-line entry points end: a known error is one ``error:`` line and exit status 2,
-Ctrl-C says how to resume (status 130), nothing else is caught (a bug keeps its traceback)."""
+Ctrl-C says how to resume (status 130), nothing else is caught (a bug keeps its traceback). And the
+check they make of an output directory before any work."""
 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 from typing import Callable
 
 
@@ -18,3 +20,15 @@ def run_command(body: Callable[[], object], errors: tuple[type[BaseException], .
         print(f"interrupted: {resume_hint}" if resume_hint else "interrupted", file=sys.stderr)
         return 130
     return 0
+
+
+def check_output_dir(path: Path, error: type[Exception]) -> None:
+    """Create ``path`` (with its parents) and write a file in it, so that a run that could not keep its results
+    fails before any work: ``error`` (the command's known error) with a one-line message if it cannot."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / ".write_test"
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError as exc:
+        raise error(f"cannot write to {path} ({exc.strerror}); choose another --out") from None

@@ -47,6 +47,7 @@ from .checkpoint import model_config as checkpoint_model_config
 from .clock import RunningClock
 from .data.cache import CacheError, build_cache, cache_dir_for, load_episode, read_meta, read_text_table, text_cache
 from .data.dataset import DatasetError, DemoDataset
+from .data.episode import CAMERAS
 from .data.pointcloud import PointCloudConfig, sample_points
 from .model.geometry import build_geometry
 from .model.polarnet import PolarNet, PolarNetConfig
@@ -78,7 +79,7 @@ class TrainConfig:
     out: str = "runs/polarnet"
     cache_root: str = ""          # where dataset caches go ("" = inside each dataset dir)
     # point cloud (ablation switches of PointCloudConfig)
-    cameras: list[str] = field(default_factory=lambda: ["left_shoulder", "right_shoulder", "wrist", "front"])
+    cameras: list[str] = field(default_factory=lambda: list(CAMERAS))
     use_rgb: bool = True
     use_normal: bool = True
     use_height: bool = True

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-CAMERAS = ("left_shoulder", "right_shoulder", "wrist", "front")
+from polarnet_ms.data.episode import CAMERAS
 
 
 def sheet(task: str, seeds: list[int], out: Path) -> Path:

@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .episode import TABLE_TOP_Z, Keystep
+from .episode import CAMERAS, TABLE_TOP_Z, Keystep
 
 X_BBOX = (-0.5, 1.5)   # world metres, strict inequalities
 Y_BBOX = (-1.0, 1.0)
@@ -39,7 +39,7 @@ TABLE_REMOVAL_Z = TABLE_TOP_Z + TABLE_MARGIN
 
 @dataclass(frozen=True)
 class PointCloudConfig:
-    cameras: tuple[str, ...] = ("left_shoulder", "right_shoulder", "wrist", "front")
+    cameras: tuple[str, ...] = CAMERAS
     use_rgb: bool = True
     use_normal: bool = True
     use_height: bool = True

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import sapien
 
+from ..random_streams import Stream, stream_rng
 from .collision import CollisionWorld
 from .kinematics import ARM_DOF, PandaKinematics
 from .planners import cartesian_line, joint_line, rrt_connect, shortcut
@@ -31,7 +32,7 @@ CLEARANCE_SLACK = 1e-3         # m: a body already inside the margin at a move's
 
 def planner_rng(seed: int) -> np.random.Generator:
     """The planner's generator for an episode: derived from its seed, independent of the scene draws."""
-    return np.random.default_rng([seed, 2])
+    return stream_rng(seed, Stream.PLANNER)
 
 
 class PlanningError(RuntimeError):

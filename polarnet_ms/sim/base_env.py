@@ -27,6 +27,7 @@ from mani_skill.utils.structs.types import SimConfig
 from polarnet_ms.data.episode import CAMERAS, TABLE_TOP_Z, CameraFrame, Keystep
 from polarnet_ms.planning.feasibility import waypoints_reachable
 from polarnet_ms.planning.kinematics import PandaKinematics
+from polarnet_ms.random_streams import Stream, scene_rng, stream_rng
 
 from . import lowpoly_panda  # noqa: F401  (registers the "panda_lowpoly" agent)
 from .builders import build_box
@@ -198,10 +199,10 @@ class RLBenchEnv(BaseEnv):
 
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         seed = int(self._episode_seed[0])
-        rng = np.random.default_rng(seed)
+        rng = scene_rng(seed)
         variation = options.get("variation")
         # Own stream for the variation draw: the scene is the same whether or not it was given.
-        drawn = int(np.random.default_rng([seed, 3]).integers(self.variation_count))
+        drawn = int(stream_rng(seed, Stream.VARIATION).integers(self.variation_count))
         self.variation = drawn if variation is None else int(variation)
         if not 0 <= self.variation < self.variation_count:
             raise VariationError(f"{self.task_name}: variation {variation} out of range "
@@ -209,7 +210,7 @@ class RLBenchEnv(BaseEnv):
         self.agent.reset(REST_QPOS)
         self.agent.robot.set_joint_drive_targets(torch.tensor(REST_QPOS, dtype=torch.float32)[None],
                                                  self.agent.robot.active_joints)
-        check_rng = np.random.default_rng([seed, 1])  # IK restarts must not shift the episode's draws
+        check_rng = stream_rng(seed, Stream.RESET_CHECK)  # IK restarts must not shift the episode's draws
         # RLBench retries a placement its demo cannot reach and raises after PLACEMENT_TRIES; here the
         # last placement is kept and flagged, so callers record it (reason "reset_infeasible").
         self.reset_feasible = False
