@@ -18,7 +18,7 @@ class FrameRecorder(gym.Wrapper):
     def _grab(self):
         base = self.env.unwrapped
         base.scene.update_render(update_sensors=True, update_human_render_cameras=False)
-        sensor = base._sensors[self.camera]
+        sensor = base.scene.sensors[self.camera]
         sensor.capture()
         rgb = sensor.get_obs(rgb=True, depth=False, position=False, segmentation=False)["rgb"]
         self.frames.append(rgb[0].cpu().numpy())

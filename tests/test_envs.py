@@ -126,7 +126,7 @@ def test_back_projected_points_match_the_renderer(make_env):
     base = env.unwrapped
     keystep = base.capture(1.0)
     for name in ("front", "wrist"):
-        sensor = base._sensors[name]
+        sensor = base.scene.sensors[name]
         position = sensor.get_obs(rgb=False, depth=False, position=True, segmentation=False)["position"]
         gl = position[0].numpy().astype(np.float64) / 1000.0  # OpenGL camera frame, stored in mm
         cam2world_gl = sensor.get_params()["cam2world_gl"][0].numpy()

@@ -15,6 +15,7 @@ import task_defs.reach_and_drag as reach_and_drag
 import task_defs.slide_block_to_color_target as slide_block
 import task_defs.stack_blocks as stack_blocks
 from demo_gen.recorder import TrajectoryRecorder
+from polarnet_ms.maniskill_structs import entities
 
 TASKS = {"slide_block_to_color_target": slide_block.SlideBlockToColorTarget,
          "reach_and_drag": reach_and_drag.ReachAndDrag,
@@ -93,7 +94,7 @@ DISTRACTOR_TABLE = {
 
 
 def _rgb(actor) -> tuple:
-    body = actor._objs[0].find_component_by_type(sapien.render.RenderBodyComponent)
+    body = entities(actor)[0].find_component_by_type(sapien.render.RenderBodyComponent)
     return tuple(round(float(c), 3) for c in body.render_shapes[0].parts[0].material.base_color[:3])
 
 

@@ -14,6 +14,7 @@ from conftest import assert_one_mode
 
 import task_defs.insert_onto_square_peg as peg_task
 import task_defs.place_shape_in_shape_sorter as sorter_task
+from polarnet_ms.maniskill_structs import entities, rigid_body
 from polarnet_ms.sim.poses import task_local
 from polarnet_ms.sim.shapes import PEG, RING, SORTER, SORTER_SHAPES, convex_pieces
 
@@ -26,7 +27,7 @@ SETTLE = 200  # physics steps (2 s) for a dropped object to come to rest
 
 
 def _rgb(actor) -> tuple:
-    body = actor._objs[0].find_component_by_type(sapien.render.RenderBodyComponent)
+    body = entities(actor)[0].find_component_by_type(sapien.render.RenderBodyComponent)
     return tuple(round(float(c), 3) for c in body.render_shapes[0].parts[0].material.base_color[:3])
 
 
@@ -75,7 +76,7 @@ def test_sorter_plate_has_every_convex_piece(make_env):
     half = SORTER.size / 2
     square = np.array([[-half, -half], [half, -half], [half, half], [-half, half]])
     pieces = convex_pieces(square, [sorter_task.hole_footprint(name) for name in SHAPE_NAMES])
-    assert len(env.unwrapped.sorter._bodies[0].get_collision_shapes()) == len(pieces) + 4
+    assert len(rigid_body(env.unwrapped.sorter).get_collision_shapes()) == len(pieces) + 4
 
 
 def _drop_over_hole(env, shape_index: int, hole: str, yaw_offset: float = 0.0) -> bool:

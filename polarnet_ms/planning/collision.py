@@ -17,6 +17,7 @@ import numpy as np
 import sapien.physx as physx
 
 from polarnet_ms.coal_shapes import body_shapes, coal_transform
+from polarnet_ms.maniskill_structs import rigid_body
 
 from .kinematics import PandaKinematics
 
@@ -41,7 +42,7 @@ class CollisionWorld:
         closer than the margin where a move starts); these are checked pair by pair."""
         self.kin, self.margin, self.inflate = kin, margin, inflate
         relaxed = relaxed or {}
-        links = {link.name: link._objs[0] for link in robot.get_links()}  # name -> PhysX link component
+        links = {link.name: rigid_body(link) for link in robot.get_links()}  # name -> PhysX link component
         robot_components = set(links.values())
         self._link_index = {name: kin.link_names.index(name) for name in links}
         # Robot parts: (link name, coal object, shape pose in link frame)

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import sapien
 
+from ..maniskill_structs import rigid_body
 from ..random_streams import Stream, stream_rng
 from .collision import CollisionWorld
 from .kinematics import ARM_DOF, PandaKinematics
@@ -97,7 +98,7 @@ class ArmExecutor:
     def held_objects(self) -> list:
         """Rigid components of the task's graspable actors now held between the fingers."""
         agent = self.base.agent
-        return [obj._bodies[0] for obj in self.base.graspable() if bool(agent.is_grasping(obj)[0])]
+        return [rigid_body(obj) for obj in self.base.graspable() if bool(agent.is_grasping(obj)[0])]
 
     def world(self, ignore_touching: bool = True) -> CollisionWorld:
         """The collision world for a checked plan from the current configuration (``exact_margin``: see

@@ -274,7 +274,7 @@ class RLBenchEnv(BaseEnv):
         from scipy.spatial.transform import Rotation
 
         for name in STATIC_CAMERAS:
-            camera = self._sensors[name].camera
+            camera = self.scene.sensors[name].camera
             pose = camera.get_local_pose().sp
             shift = rng.uniform(-factor, factor, 3) * 0.01
             turn = Rotation.from_euler("xyz", rng.uniform(-5 * factor, 5 * factor, 3), degrees=True).as_quat()
@@ -297,7 +297,7 @@ class RLBenchEnv(BaseEnv):
     def capture(self, gripper_open: float, frame: int = 0, cameras=CAMERAS) -> Keystep:
         """Render ``cameras`` now and return a :class:`Keystep` (RGB, depth m, intrinsics, extrinsics)."""
         self.scene.update_render(update_sensors=True, update_human_render_cameras=False)
-        sensors = {name: self._sensors[name] for name in cameras}
+        sensors = {name: self.scene.sensors[name] for name in cameras}
         for sensor in sensors.values():
             sensor.capture()
         frames = {}

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import sapien
 
-from .builders import build_box
+from .builders import build_box, with_solver_iterations
 from .conditions import Volume
 from .poses import task_local
 
@@ -46,7 +46,5 @@ def build_gripped_bar(scene, name: str, size, rgb, mass: float, friction: float,
     (the bar and the hand holding it) with at least ``solver_position_iterations`` position
     iterations. With the scene's 15, the pinch between the pads is under-converged and a long,
     light bar held near one end creeps round the pads' normal until its far end meets something."""
-    actor = build_box_actor(scene, name, size, rgb, mass, friction=friction)
-    for body in actor._bodies:
-        body.set_solver_position_iterations(solver_position_iterations)
-    return actor
+    return with_solver_iterations(build_box_actor(scene, name, size, rgb, mass, friction=friction),
+                                  solver_position_iterations)

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
+from ..maniskill_structs import entities, rigid_bodies
 from .poses import about_y, about_z
 
 WOOD = (0.72, 0.62, 0.48)
@@ -74,10 +75,18 @@ def add_cylinder_z(builder, centre, radius, half_height, rgb, collision: bool = 
     builder.add_cylinder_visual(pose, radius, half_height, material=material(rgb))
 
 
+def with_solver_iterations(actor, iterations: int):
+    """``actor``, with PhysX solving the island it is in (it and a hand holding it) with at least ``iterations``
+    position iterations: the scene's 15 leave the pinch between the pads under-converged, and a carried
+    object creeps in the grip."""
+    for body in rigid_bodies(actor):
+        body.set_solver_position_iterations(iterations)
+    return actor
+
+
 def set_color(entity_like, rgb) -> None:
     """Recolour every render shape of an actor or link (ManiSkill struct or SAPIEN entity)."""
-    entities = [o.entity if hasattr(o, "entity") else o for o in getattr(entity_like, "_objs", [entity_like])]
-    for entity in entities:
+    for entity in entities(entity_like):
         body = entity.find_component_by_type(sapien.render.RenderBodyComponent)
         for shape in body.render_shapes:
             for part in shape.parts:

@@ -15,6 +15,7 @@ import coal
 import sapien
 
 from polarnet_ms.coal_shapes import body_shapes, coal_box, coal_cylinder, coal_transform
+from polarnet_ms.maniskill_structs import rigid_body
 
 from .poses import grasping
 
@@ -74,7 +75,7 @@ class DetectedIn(Condition):
         """``actor``: a ManiSkill Actor or Link (its first PhysX rigid body is tested)."""
         self.actor, self.volume, self.negated = actor, volume, negated
         self._volume = coal.CollisionObject(volume.geometry(), coal_transform(volume.world_pose()))
-        component = actor._bodies[0]
+        component = rigid_body(actor)
         self._parts = [(coal.CollisionObject(g, coal.Transform3s()), local) for g, local in body_shapes(component)]
         self._entity = component.entity
 

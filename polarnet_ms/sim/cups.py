@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
-from .builders import add_box, add_cylinder_z, friction_material, material
+from .builders import add_box, add_cylinder_z, friction_material, material, with_solver_iterations
 from .meshes import cached_mesh_file
 from .poses import about_y, about_z
 
@@ -189,10 +189,8 @@ def build_mug(scene, name: str, rgb=MUG_WHITE, density: float = 800.0, friction:
         add_box(builder, (x, 0.0, z), [half_x, s.bar_half_width, half_z], rgb, density=density, friction=physical)
     builder.add_visual_from_file(mug_visual_file(shape), material=material(rgb))
     builder.initial_pose = sapien.Pose()
-    mug = builder.build(name=name)
-    for body in mug._bodies:
-        body.set_solver_position_iterations(solver_position_iterations)
-        body.set_angular_damping(angular_damping)
+    mug = with_solver_iterations(builder.build(name=name), solver_position_iterations)
+    mug.angular_damping = angular_damping
     return mug
 
 

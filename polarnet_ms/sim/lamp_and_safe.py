@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
-from .builders import ALONG_Z, add_box, add_cylinder_z, friction_material, material
+from .builders import ALONG_Z, add_box, add_cylinder_z, friction_material, material, with_solver_iterations
 from .meshes import cached_mesh_file
 from .poses import about_z
 
@@ -125,10 +125,7 @@ def build_bulb(scene, name: str):
         builder.add_cylinder_collision(pose, radius, (z1 - z0) / 2, material=physical, density=2000.0)
         builder.add_cylinder_visual(pose, radius, (z1 - z0) / 2, material=material(BULB_BASE_RGB))
     builder.initial_pose = sapien.Pose()
-    actor = builder.build(name=name)
-    for body in actor._bodies:
-        body.set_solver_position_iterations(BULB_SOLVER_ITERATIONS)
-    return actor
+    return with_solver_iterations(builder.build(name=name), BULB_SOLVER_ITERATIONS)
 
 
 def build_holder(scene, name: str):

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
-from .builders import add_box, material
+from .builders import add_box, material, with_solver_iterations
 from .meshes import cached_mesh_file
 from .poses import hand_and_object, yaw_of, yaw_pose
 from .waypoints import TOP_DOWN
@@ -293,13 +293,7 @@ def build_sorter_shape(scene, shape: SorterShape, density: float = 500.0):
     key = f"sorter_shape_{_geometry_key(shape.footprint, [shape.height])}"
     _add_region(builder, key, shape.footprint, (), -shape.height / 2, shape.height / 2, shape.rgb, density)
     builder.initial_pose = sapien.Pose(p=[0, 0, shape.height / 2])
-    return _grippable(builder.build(name=shape.name.replace(" ", "_")))
-
-
-def _grippable(actor):
-    for body in actor._bodies:
-        body.set_solver_position_iterations(GRIPPED_SOLVER_ITERATIONS)
-    return actor
+    return with_solver_iterations(builder.build(name=shape.name.replace(" ", "_")), GRIPPED_SOLVER_ITERATIONS)
 
 
 # ----- the sorter box ---------------------------------------------------------------------------
@@ -355,7 +349,7 @@ def build_square_ring(scene, name: str, ring: SquareRing = RING, mass: float = 0
         add_box(builder, (0, sign * (half - wall / 2), 0), (half - wall, wall / 2, ring.height / 2), ring.rgb,
                 density=density)
     builder.initial_pose = sapien.Pose(p=[0, 0, ring.height / 2])
-    return _grippable(builder.build(name=name))
+    return with_solver_iterations(builder.build(name=name), GRIPPED_SOLVER_ITERATIONS)
 
 
 @dataclass(frozen=True)

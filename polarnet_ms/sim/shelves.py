@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
-from .builders import ALONG_Z, WOOD, add_box, add_cylinder_z, friction_material, material
+from .builders import ALONG_Z, WOOD, add_box, add_cylinder_z, friction_material, material, with_solver_iterations
 from .meshes import cached_mesh_file
 
 
@@ -78,10 +78,7 @@ def build_wine_bottle(scene, name: str = "wine_bottle", solver_position_iteratio
     visual = cached_mesh_file("wine_bottle_v1.obj", lambda: trimesh.creation.revolve(_bottle_profile(), sections=20))
     builder.add_visual_from_file(visual, material=material(BOTTLE_GREEN))
     builder.initial_pose = sapien.Pose()
-    actor = builder.build(name=name)
-    for body in actor._bodies:
-        body.set_solver_position_iterations(solver_position_iterations)
-    return actor
+    return with_solver_iterations(builder.build(name=name), solver_position_iterations)
 
 
 @dataclass(frozen=True)
