@@ -47,10 +47,9 @@ RLBench); 5 % of seeds 2000-2099 with the wrist-centred hand, none since the han
 import numpy as np
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import sensor_box
 from polarnet_ms.sim.builders import set_color
 from polarnet_ms.sim.colors import COLORS
-from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped
+from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, sensor_box
 from polarnet_ms.sim.lamp_and_safe import BULB, HOLDER, LAMP, build_bulb, build_holder, build_lamp
 from polarnet_ms.sim.poses import about_z, task_local
 from polarnet_ms.sim.spawn import SpawnBoundary

@@ -53,8 +53,7 @@ star's and moon's thickness are our choices.
 import numpy as np
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import sensor_box
-from polarnet_ms.sim.conditions import DetectedIn
+from polarnet_ms.sim.conditions import DetectedIn, sensor_box
 from polarnet_ms.sim.poses import grasping, nearest_equivalent, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.shapes import (
     SORTER,

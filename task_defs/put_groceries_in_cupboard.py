@@ -51,8 +51,7 @@ import numpy as np
 import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import sensor_box
-from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped
+from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, sensor_box
 from polarnet_ms.sim.poses import pose_in_hand, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.shelves import CUPBOARD, GROCERIES, build_cupboard, build_grocery
 from polarnet_ms.sim.spawn import BoundaryError, SpawnBoundary

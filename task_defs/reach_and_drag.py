@@ -48,10 +48,10 @@ import numpy as np
 import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import build_cube, build_gripped_bar, build_square, sensor_box
+from polarnet_ms.sim.blocks import build_cube, build_gripped_bar, build_square
 from polarnet_ms.sim.builders import set_color
 from polarnet_ms.sim.colors import COLORS
-from polarnet_ms.sim.conditions import DetectedIn
+from polarnet_ms.sim.conditions import DetectedIn, sensor_box
 from polarnet_ms.sim.poses import about_y, grasping, pose_from_matrix, pose_in_hand, task_local
 from polarnet_ms.sim.waypoints import Waypoint
 

@@ -32,8 +32,8 @@ import numpy as np
 import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import build_cube, build_square, sensor_box
-from polarnet_ms.sim.conditions import DetectedIn
+from polarnet_ms.sim.blocks import build_cube, build_square
+from polarnet_ms.sim.conditions import DetectedIn, sensor_box
 from polarnet_ms.sim.poses import task_local
 from polarnet_ms.sim.waypoints import FINGERTIP_BEYOND_TCP, TOP_DOWN, Waypoint
 

@@ -39,10 +39,10 @@ fingers hold it by friction alone (a real grasp, which can slip), as in every ta
 import numpy as np
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import build_cube, sensor_box
-from polarnet_ms.sim.builders import build_static_box, set_color
+from polarnet_ms.sim.blocks import build_cube
+from polarnet_ms.sim.builders import build_box, set_color
 from polarnet_ms.sim.colors import COLORS
-from polarnet_ms.sim.conditions import ConditionSet, DetectedSeveral, NothingGrasped
+from polarnet_ms.sim.conditions import ConditionSet, DetectedSeveral, NothingGrasped, sensor_box
 from polarnet_ms.sim.poses import nearest_equivalent, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.spawn import BoundaryError, SpawnBoundary
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
@@ -86,8 +86,7 @@ class StackBlocks(RLBenchEnv):
                         for k in range(N_TARGETS)]
         self.distractors = [build_cube(self.scene, f"stack_blocks_distractor{k}", BLOCK_EDGE, COLORS[0][1],
                                        BLOCK_MASS) for k in range(N_DISTRACTORS)]
-        self.platform = build_static_box(self.scene, "stack_blocks_target_plane",
-                                         [s / 2 for s in PLATFORM_SIZE], PLATFORM_RGB)
+        self.platform = build_box(self.scene, "stack_blocks_target_plane", PLATFORM_SIZE, PLATFORM_RGB, body="static")
 
     @classmethod
     def instructions(cls, variation):

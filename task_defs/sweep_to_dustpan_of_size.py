@@ -49,9 +49,8 @@ import numpy as np
 import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import build_box_actor, sensor_box
-from polarnet_ms.sim.builders import add_box, half_extents
-from polarnet_ms.sim.conditions import ConditionSet, DetectedIn
+from polarnet_ms.sim.builders import add_box, build_box, half_extents
+from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, sensor_box
 from polarnet_ms.sim.poses import about_x, pose_from_matrix, pose_in_hand, task_local
 from polarnet_ms.sim.waypoints import Waypoint
 
@@ -155,9 +154,9 @@ class SweepToDustpanOfSize(RLBenchEnv):
     task_bounds = ((-0.305, 0.135), (-0.41, 0.426))  # the broom's head at rest, the dustpans, the holder
 
     def load_task(self):
-        self.dirt = [build_box_actor(self.scene, f"dirt{k}", (DIRT_EDGE,) * 3, DIRT_RGB, DIRT_MASS,
-                                     friction=DIRT_FRICTION) for k in range(len(DIRT_XY))]
-        self.holder = build_box_actor(self.scene, "broom_holder", HOLDER_SIZE, HOLDER_RGB, HOLDER_MASS)
+        self.dirt = [build_box(self.scene, f"dirt{k}", (DIRT_EDGE,) * 3, DIRT_RGB, mass=DIRT_MASS,
+                               friction=DIRT_FRICTION) for k in range(len(DIRT_XY))]
+        self.holder = build_box(self.scene, "broom_holder", HOLDER_SIZE, HOLDER_RGB, mass=HOLDER_MASS)
         self.broom = build_broom(self.scene)
         self.dustpans = [build_dustpan(self.scene, pan, rgb) for pan, rgb in zip(DUSTPANS, PAN_RGB)]
 

@@ -180,9 +180,9 @@ class RLBenchEnv(BaseEnv):
         super()._load_agent(options, sapien.Pose(p=ROBOT_BASE))
 
     def _load_scene(self, options: dict):
-        half = [(TABLE_X[1] - TABLE_X[0]) / 2, (TABLE_Y[1] - TABLE_Y[0]) / 2, TABLE_TOP_Z / 2]
+        size = [TABLE_X[1] - TABLE_X[0], TABLE_Y[1] - TABLE_Y[0], TABLE_TOP_Z]
         centre = [(TABLE_X[0] + TABLE_X[1]) / 2, (TABLE_Y[0] + TABLE_Y[1]) / 2, TABLE_TOP_Z / 2]
-        self.table = build_box(self.scene, "table", half, (0.55, 0.42, 0.32), body="static", density=1000.0,
+        self.table = build_box(self.scene, "table", size, (0.55, 0.42, 0.32), body="static", density=1000.0,
                                at=centre)
         self.ground = self._build_floor()
         self.load_task()

@@ -34,10 +34,11 @@ def friction_material(friction: float) -> sapien.physx.PhysxMaterial:
 
 def add_box(builder, at, half_size, rgb=None, collision: bool = True, density: float = 500.0,
             friction: float | sapien.physx.PhysxMaterial | None = None) -> None:
-    """A box of half extents ``half_size`` at ``at`` (a pose, or a centre point) in an actor or link
-    builder's frame: collision unless ``collision`` is False, of ``density`` kg/m^3 and ``friction``
-    (a coefficient, static = dynamic, or a PhysX material; None: the scene's default, 0.3), and a
-    visual of colour ``rgb`` unless it is None."""
+    """A box of half extents ``half_size`` (SAPIEN's convention for a shape in a builder; the actor builders
+    take full edge lengths) at ``at`` (a pose, or a centre point) in an actor or link builder's frame:
+    collision unless ``collision`` is False, of ``density`` kg/m^3 and ``friction`` (a coefficient, static =
+    dynamic, or a PhysX material; None: the scene's default, 0.3), and a visual of colour ``rgb`` unless it
+    is None."""
     pose = at if isinstance(at, sapien.Pose) else sapien.Pose(p=np.asarray(at, dtype=np.float64))
     if collision:
         physical = friction if friction is None or isinstance(friction, sapien.physx.PhysxMaterial) \
@@ -52,16 +53,16 @@ def half_extents(size) -> list[float]:
     return [float(s) / 2 for s in size]
 
 
-def build_box(scene, name: str, half_size, rgb, body: str = "dynamic", density: float = 500.0,
+def build_box(scene, name: str, size, rgb, body: str = "dynamic", density: float = 500.0,
               mass: float | None = None, friction: float | None = None, collision: bool = True,
               at=(0.0, 0.0, 0.0), initial_pose: sapien.Pose | None = None):
-    """A one-box actor (see :func:`add_box`): ``body`` "dynamic", "static" or "kinematic"; ``mass``
-    (kg, uniform) replaces ``density``; the box sits at ``at`` in the actor's frame, the actor at
-    ``initial_pose`` (default the origin)."""
+    """A one-box actor of full edge lengths ``size`` (3,) (see :func:`add_box`): ``body`` "dynamic", "static"
+    or "kinematic"; ``mass`` (kg, uniform) replaces ``density``; the box sits at ``at`` in the actor's frame,
+    the actor at ``initial_pose`` (default the origin)."""
     if mass is not None:
-        density = mass / float(np.prod(2 * np.asarray(half_size, dtype=np.float64)))
+        density = mass / float(np.prod(np.asarray(size, dtype=np.float64)))
     builder = scene.create_actor_builder()
-    add_box(builder, at, half_size, rgb, collision=collision, density=density, friction=friction)
+    add_box(builder, at, half_extents(size), rgb, collision=collision, density=density, friction=friction)
     builder.initial_pose = sapien.Pose() if initial_pose is None else initial_pose
     build = {"dynamic": builder.build, "static": builder.build_static, "kinematic": builder.build_kinematic}[body]
     return build(name=name)
@@ -91,10 +92,6 @@ def set_color(entity_like, rgb) -> None:
         for shape in body.render_shapes:
             for part in shape.parts:
                 part.material.set_base_color([*rgb, 1.0])
-
-
-def build_static_box(scene, name: str, half_size, rgb):
-    return build_box(scene, name, half_size, rgb, body="static")
 
 
 @dataclass

@@ -17,7 +17,7 @@ import sapien
 from polarnet_ms.coal_shapes import body_shapes, coal_box, coal_cylinder, coal_transform
 from polarnet_ms.maniskill_structs import rigid_body
 
-from .poses import grasping
+from .poses import grasping, task_local
 
 
 class Condition:
@@ -146,3 +146,9 @@ class AnyOf(Condition):
     def __call__(self) -> bool:
         return any(c() for c in self.conditions)
 
+
+def sensor_box(task_pose: sapien.Pose, xy, edge_xy, z0: float, height: float) -> Volume:
+    """RLBench's box proximity sensor: footprint ``edge_xy`` centred at task (x, y), detecting from
+    task height ``z0`` up ``height`` metres."""
+    centre = task_local(task_pose, (xy[0], xy[1], z0 + height / 2))
+    return Volume(centre, half_size=(edge_xy[0] / 2, edge_xy[1] / 2, height / 2))

@@ -19,7 +19,7 @@ from .poses import about_z
 
 def build_box_item(scene, name: str, size: float, rgb, mass: float):
     """A dynamic cube of edge ``size`` and ``mass`` kg, its frame at its centre."""
-    return build_box(scene, name, [size / 2] * 3, rgb, density=mass / size ** 3,
+    return build_box(scene, name, [size] * 3, rgb, density=mass / size ** 3,
                      initial_pose=sapien.Pose(p=[0, 0, size / 2]))
 
 
