@@ -31,22 +31,23 @@ from __future__ import annotations
 import argparse
 import gc
 import io
-from dataclasses import asdict, dataclass, field, fields
 import json
 import os
-from pathlib import Path
 import sys
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from . import jsonlog
-from .clock import RunningClock
 from .checkpoint import CHECKPOINT_SCHEMA, CheckpointError, atomic_save, load_checkpoint
 from .checkpoint import model_config as checkpoint_model_config
+from .clock import RunningClock
 from .data.cache import CacheError, build_cache, cache_dir_for, load_episode, read_meta, read_text_table, text_cache
 from .data.dataset import DatasetError, DemoDataset
+from .data.episode import CAMERAS
 from .data.pointcloud import PointCloudConfig, sample_points
 from .model.geometry import build_geometry
 from .model.polarnet import PolarNet, PolarNetConfig
@@ -54,6 +55,7 @@ from .model.rotation import euler_bins
 from .model.text_encoder import TextEncoder, pad_tokens
 from .precision import PRECISIONS, choose
 from .provenance import versions
+from .task_facts import keeps_table_points
 
 
 class TrainError(Exception):
@@ -77,7 +79,7 @@ class TrainConfig:
     out: str = "runs/polarnet"
     cache_root: str = ""          # where dataset caches go ("" = inside each dataset dir)
     # point cloud (ablation switches of PointCloudConfig)
-    cameras: list[str] = field(default_factory=lambda: ["left_shoulder", "right_shoulder", "wrist", "front"])
+    cameras: list[str] = field(default_factory=lambda: list(CAMERAS))
     use_rgb: bool = True
     use_normal: bool = True
     use_height: bool = True
@@ -117,7 +119,7 @@ class TrainConfig:
     init_continue: bool = False   # with --init: continue the checkpoint's schedule at its step (a staged recipe)
     stop_after_hours: float = 0.0  # end this run (checkpoint saved) after this much training time; 0 = never
     resume: bool = False
-    preset: str = ""              # "" | cpu2h | cpu4h | cpu4h-warm | mt18: a named recipe (PRESETS); explicit flags override it
+    preset: str = ""  # "" | cpu2h | cpu4h | cpu4h-warm | mt18: a named recipe (PRESETS); explicit flags override it
 
     def pointcloud(self) -> PointCloudConfig:
         return PointCloudConfig(tuple(self.cameras), self.use_rgb, self.use_normal, self.use_height,
@@ -141,7 +143,7 @@ def prepare_caches(dirs: list[str], cfg: TrainConfig, build: bool = True) -> lis
             cache = cache_dir_for(d, pc, cfg.cache_root or None)
             if build and not (cache / "meta.json").exists():
                 ds = DemoDataset(d)
-                build_cache(ds, ds.task, cache, pc)
+                build_cache(ds, ds.task, cache, pc, keeps_table_points(ds.task, ds.keeps_table_points))
         meta = read_meta(cache)
         built = dict(meta["pointcloud"], cameras=tuple(meta["pointcloud"]["cameras"]))
         if PointCloudConfig(**built).key() != pc.key():
@@ -192,7 +194,8 @@ class Collate:
         batch["txt"], batch["txt_mask"] = pad_tokens([s["txt"] for s in ks])
         if self.model_cfg is not None:
             c = self.model_cfg
-            batch["geometry"] = build_geometry(batch["fts"][..., :3].contiguous(), c.radius, c.radius_scaling, c.nsample)
+            xyz = batch["fts"][..., :3].contiguous()
+            batch["geometry"] = build_geometry(xyz, c.radius, c.radius_scaling, c.nsample)
         return batch
 
 
@@ -284,7 +287,8 @@ def error_summary(errs: dict[str, torch.Tensor]) -> dict[str, float]:
 
 def polarnet_loss(out: dict, target: torch.Tensor) -> tuple[torch.Tensor, dict]:
     """target (B, 9) [xyz m, quat xyzw, open, ignore_collisions]: position MSE (m^2) + sign-symmetric
-    quaternion MSE (or the Euler bins' cross-entropy) + open BCE (+ ignore-collisions BCE, weighted as the open state, with the collision head)."""
+    quaternion MSE (or the Euler bins' cross-entropy) + open BCE (+ ignore-collisions BCE, weighted as the open
+    state, with the collision head)."""
     pos = F.mse_loss(out["pos"], target[:, :3])
     q, q_gt = out["quat"], target[:, 3:7]
     if "rot_logits" in out:   # Euler bins: cross-entropy per angle, averaged over the three
@@ -327,13 +331,15 @@ def lr_factor(step: int, cfg: TrainConfig, rewarm_from: int | None = None) -> fl
 
 
 def save_checkpoint(path: Path, model, optimizer, step: int, cfg: TrainConfig, tasks: list[str], text_path: str,
-                    wall_s: float = 0.0, paused_s: float = 0.0):
+                    wall_s: float = 0.0, paused_s: float = 0.0, keeps_table: dict[str, bool] | None = None):
     """``wall_s``: training wall time up to this step, summed over resumed runs, without the time the
-    process was stopped; ``paused_s``: that stopped time (seconds; polarnet_ms/clock.py)."""
+    process was stopped; ``paused_s``: that stopped time (seconds; polarnet_ms/clock.py); ``keeps_table``:
+    each task's ``keeps_table_points`` (the policy's table rule; a task left out falls back to its class)."""
     raw = model.module if hasattr(model, "module") else model
     atomic_save({"schema": CHECKPOINT_SCHEMA, "step": step, "wall_s": wall_s, "paused_s": paused_s,
                  "model_config": asdict(raw.cfg),
                  "train_config": asdict(cfg), "pointcloud": asdict(cfg.pointcloud()), "tasks": tasks,
+                 "keeps_table_points": dict(keeps_table or {}),
                  "text_encoder": {"name": cfg.text_encoder, "path": text_path},
                  "versions": versions(), "model": raw.state_dict(), "optimizer": optimizer.state_dict(),
                  "torch_rng": torch.get_rng_state()}, path)
@@ -432,8 +438,8 @@ REWARM_STEPS = 20
 
 # Fields a resumed run may take from the command line: where and how fast it runs, where it stops, what it
 # logs. Everything else (data, model, schedule, seed, validation) is the run's own, from its checkpoint.
-RESUME_MAY_CHANGE = ("out", "resume", "stop_after", "stop_after_hours", "device", "precision", "num_workers", "precompute_geometry",
-                     "cache_root", "log_every")
+RESUME_MAY_CHANGE = ("out", "resume", "stop_after", "stop_after_hours", "device", "precision", "num_workers",
+                     "precompute_geometry", "cache_root", "log_every")
 
 
 def _flag(name: str) -> str:
@@ -600,6 +606,7 @@ def train(cfg: TrainConfig, given: set[str] | None = None) -> dict:
     val_every = cfg.val_every or cfg.save_every
     writer = SummaryWriter(str(out / "tb")) if rank == 0 else None
     tasks = [meta["task"] for _, meta in caches]
+    keeps_table = {meta["task"]: keeps_table_points(meta["task"], meta.get("keeps_table_points")) for _, meta in caches}
     model.train()
     step = start
     stop = min(cfg.stop_after or cfg.num_steps, cfg.num_steps)  # the schedule still runs to num_steps
@@ -640,9 +647,11 @@ def train(cfg: TrainConfig, given: set[str] | None = None) -> dict:
                 jsonlog.append_row(f, {"step": step, **metrics})
         if rank == 0 and (step % cfg.save_every == 0 or step == stop):
             times = dict(wall_s=wall_before + clock.running_s(), paused_s=paused_before + clock.paused_s)
-            save_checkpoint(ckpt_path, model, optimizer, step, cfg, tasks, cfg.text_encoder_path, **times)
+            save_checkpoint(ckpt_path, model, optimizer, step, cfg, tasks, cfg.text_encoder_path, **times,
+                            keeps_table=keeps_table)
             if step % cfg.save_every == 0:
-                save_checkpoint(out / f"step_{step}.pt", model, optimizer, step, cfg, tasks, cfg.text_encoder_path, **times)
+                save_checkpoint(out / f"step_{step}.pt", model, optimizer, step, cfg, tasks, cfg.text_encoder_path,
+                                **times, keeps_table=keeps_table)
         if step == stop:
             break
     clock.close()
@@ -734,7 +743,8 @@ FLAG_HELP = {
                         "a stage of a long recipe; 0 = no limit",
     "resume": "continue the run in OUT from OUT/last.pt with its own data, model and schedule (leave those flags "
               "out; one that contradicts the run is an error); only " + ", ".join(
-                  _flag(n) for n in RESUME_MAY_CHANGE if n not in ("out", "resume")) + " may change", "preset": "named recipe: " + "; ".join(f"{k} = {v}" for k, v in PRESETS.items()),
+                  _flag(n) for n in RESUME_MAY_CHANGE if n not in ("out", "resume")) + " may change",
+    "preset": "named recipe: " + "; ".join(f"{k} = {v}" for k, v in PRESETS.items()),
 }
 
 
@@ -754,7 +764,8 @@ def main(argv: list[str] | None = None) -> int:
     from polarnet_ms.cli import run_command
 
     cfg, given = parse_command(argv)
-    return run_command(lambda: print_line(json.dumps(train(cfg, given))), (TrainError, CacheError, DatasetError, CheckpointError),
+    return run_command(lambda: print_line(json.dumps(train(cfg, given))),
+                       (TrainError, CacheError, DatasetError, CheckpointError),
                        "the last checkpoint is kept; add --resume to go on from it")
 
 

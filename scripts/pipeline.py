@@ -50,7 +50,8 @@ def main() -> None:
         sys.exit("error: --shipped-only needs a checkpoint (--ckpt), not 'none'")
     start = time.perf_counter()
     shipped = args.out / "shipped"
-    runs = shipped_checkpoint(args.ckpt, shipped_tasks, args.ckpt_episodes, args.workers, shipped) if shipped_tasks else []
+    runs = (shipped_checkpoint(args.ckpt, shipped_tasks, args.ckpt_episodes, args.workers, shipped)
+            if shipped_tasks else [])
     if args.shipped_only:
         print(f"\nfinished in {time.perf_counter() - start:.0f} s; reports under {shipped}")
         return

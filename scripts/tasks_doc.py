@@ -131,8 +131,8 @@ def task_section(task: str, rates: dict) -> list[str]:
     remark = parts.get("Scene", ("", ""))[0]
     if "our design" in remark or "RLBench" in remark:   # "Scene (RLBench's model is unavailable; ...)"
         departures.insert(0, f"Scene: {remark}.")
-    lines.append("- **Where it differs from RLBench**: " + (" ".join(departures) if departures else
-                                                           "none listed in its docstring beyond the suite-wide differences above."))
+    none = "none listed in its docstring beyond the suite-wide differences above."
+    lines.append("- **Where it differs from RLBench**: " + (" ".join(departures) if departures else none))
     return lines + [""]
 
 

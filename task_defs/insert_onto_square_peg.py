@@ -40,10 +40,9 @@ so that the pinch converges. The ring's inner size is not in the spec; ours leav
 import numpy as np
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import sensor_box
 from polarnet_ms.sim.builders import set_color
 from polarnet_ms.sim.colors import COLORS
-from polarnet_ms.sim.conditions import ConditionSet, DetectedIn
+from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, sensor_box
 from polarnet_ms.sim.poses import nearest_equivalent, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.shapes import PEG, RING, build_peg_base, build_square_ring, carry_held
 from polarnet_ms.sim.spawn import SpawnBoundary
@@ -59,9 +58,8 @@ GRASP_Z = 0.0125                        # TCP above the table: fingertips 3 mm a
 ABOVE, LIFT_Z, ABOVE_PILLAR_Z, RELEASE_Z = 0.10, 0.22, 0.217, 0.129
 
 
-@register_task("InsertOntoSquarePeg-v1")
+@register_task("insert_onto_square_peg")
 class InsertOntoSquarePeg(RLBenchEnv):
-    task_name = "insert_onto_square_peg"
     variation_count = 20
     task_bounds = ((-0.20, 0.20), (-0.125, 0.20))  # the base and the ring's boundary
     feasibility_joint_margin = 0.15  # rad: the carried ring's poses are predicted at reset

@@ -23,7 +23,8 @@ Success: nothing grasped AND the item overlaps the ``success`` box on the bottom
 interior's floor area, 0.10 m tall).
 Expert (5 waypoints; RLBench's are unknown beyond wp1 being the item's grasp point): 10 cm above
 the item's grasp point, open; top-down at the grasp point (2 cm under the top, half way up
-short items), straight down (linear), close (ignore_collisions); lift to 5 cm above the entry height (ignore_collisions);
+short items), straight down (linear), close (ignore_collisions); lift to 5 cm above the entry height
+(ignore_collisions);
 the item's bottom 1.5 cm above the shelf 12 cm in front of the cupboard; straight in to 8 cm
 behind the front (linear, ignore_collisions), open. The first three are rigid in the item's frame
 (anchor: the item), the last two in the cupboard's (anchor ``cupboard``): there the hand's yaw is
@@ -50,8 +51,7 @@ import numpy as np
 import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import sensor_box
-from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped
+from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, sensor_box
 from polarnet_ms.sim.poses import pose_in_hand, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.shelves import CUPBOARD, GROCERIES, build_cupboard, build_grocery
 from polarnet_ms.sim.spawn import BoundaryError, SpawnBoundary
@@ -99,9 +99,8 @@ def hand_line_yaw(item_yaw: float, shape) -> float:
     return 0.0 if shape.kind == "can" else float(item_yaw)
 
 
-@register_task("PutGroceriesInCupboard-v1")
+@register_task("put_groceries_in_cupboard")
 class PutGroceriesInCupboard(RLBenchEnv):
-    task_name = "put_groceries_in_cupboard"
     variation_count = 9
     base_rotation_bounds = (-1.0, 1.0)
     feasibility_joint_margin = 0.15  # rad: the straight grasp descent starts where a planned path left the arm

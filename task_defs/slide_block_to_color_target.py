@@ -32,8 +32,8 @@ import numpy as np
 import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.blocks import build_cube, build_square, sensor_box
-from polarnet_ms.sim.conditions import DetectedIn
+from polarnet_ms.sim.blocks import build_cube, build_square
+from polarnet_ms.sim.conditions import DetectedIn, sensor_box
 from polarnet_ms.sim.poses import task_local
 from polarnet_ms.sim.waypoints import FINGERTIP_BEYOND_TCP, TOP_DOWN, Waypoint
 
@@ -63,10 +63,10 @@ def push_yaw(path, end: int) -> float:
     return float(np.arctan2(y1 - y0, x1 - x0))
 
 
-@register_task("SlideBlockToColorTarget-v1")
+@register_task("slide_block_to_color_target")
 class SlideBlockToColorTarget(RLBenchEnv):
-    task_name = "slide_block_to_color_target"
     variation_count = 4
+    keeps_table_points = True
     task_bounds = ((-0.27, 0.28), (-0.35, 0.20))  # the four squares and the yellow path
     feasibility_joint_margin = 0.15  # rad: a push that starts with the wrist at its limit has no straight path
 

@@ -70,9 +70,8 @@ def segment_distance(point, a, b) -> float:
     return float(np.linalg.norm(ap - t * ab))
 
 
-@register_task("StackCups-v1")
+@register_task("stack_cups")
 class StackCups(RLBenchEnv):
-    task_name = "stack_cups"
     variation_count = 20
     task_bounds = ((-0.20, 0.20), (-0.30, 0.30))
 
@@ -168,4 +167,5 @@ class StackCups(RLBenchEnv):
             release = sapien.Pose(target - offset, grasp.q)
             yield Waypoint(release, gripper=1.0, ignore_collisions=True, linear=True, name="release", anchor=base)
             if cup is not last:
-                yield Waypoint(raised(release, BACK_UP), ignore_collisions=True, linear=True, name="back_up", anchor=base)
+                yield Waypoint(raised(release, BACK_UP), ignore_collisions=True, linear=True, name="back_up",
+                               anchor=base)

@@ -7,7 +7,8 @@ from eval import compare
 
 def fake_run(path, successes):
     path.mkdir()
-    stats = dict(n=4, successes=successes, success_rate=successes / 4, failures_by_reason={"max_steps": 4 - successes} if successes < 4 else {})
+    failures = {"max_steps": 4 - successes} if successes < 4 else {}
+    stats = dict(n=4, successes=successes, success_rate=successes / 4, failures_by_reason=failures)
     path.joinpath("report.json").write_text(json.dumps(dict(per_task={"open_drawer": stats}, episodes=4,
                                                             mean_success_rate=successes / 4, collisions="check")))
     return str(path)
@@ -20,7 +21,8 @@ def test_labels_with_commas_and_the_older_form(tmp_path, capsys):
     assert header == "| task | PolarNet, 3 tasks | noop |"
     assert compare.main([a, b, "--labels", "x,y"]) == 0
     out = capsys.readouterr().out
-    assert out.splitlines()[0] == "| task | x | y |" and "| open_drawer | 100 % (4/4) | 25 % (1/4); max_steps 3 |" in out
+    assert out.splitlines()[0] == "| task | x | y |"
+    assert "| open_drawer | 100 % (4/4) | 25 % (1/4); max_steps 3 |" in out
     assert compare.main([a, b]) == 0 and capsys.readouterr().out.splitlines()[0] == "| task | a | b |"
 
 

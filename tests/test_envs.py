@@ -126,7 +126,7 @@ def test_back_projected_points_match_the_renderer(make_env):
     base = env.unwrapped
     keystep = base.capture(1.0)
     for name in ("front", "wrist"):
-        sensor = base._sensors[name]
+        sensor = base.scene.sensors[name]
         position = sensor.get_obs(rgb=False, depth=False, position=True, segmentation=False)["position"]
         gl = position[0].numpy().astype(np.float64) / 1000.0  # OpenGL camera frame, stored in mm
         cam2world_gl = sensor.get_params()["cam2world_gl"][0].numpy()
@@ -191,8 +191,8 @@ def test_whole_task_placement_keeps_the_rotated_footprint_in_the_workspace(make_
         pose, fits = env._sample_task_pose(np.random.default_rng(seed))
         world = corners @ pose.to_transformation_matrix()[:3, :3].T + pose.p
         assert fits
-        assert world[:, 0].min() >= base_env.WORKSPACE_X[0] - 1e-9 and world[:, 0].max() <= base_env.WORKSPACE_X[1] + 1e-9
-        assert world[:, 1].min() >= base_env.WORKSPACE_Y[0] - 1e-9 and world[:, 1].max() <= base_env.WORKSPACE_Y[1] + 1e-9
+        for axis, (lo, hi) in enumerate((base_env.WORKSPACE_X, base_env.WORKSPACE_Y)):
+            assert world[:, axis].min() >= lo - 1e-9 and world[:, axis].max() <= hi + 1e-9
         yaws.append(2 * np.arctan2(pose.q[3], pose.q[0]))
     assert np.ptp(np.cos(yaws)) > 1.0              # both orientations that fit occur (about yaw 0 and pi)
 

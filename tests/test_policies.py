@@ -59,7 +59,8 @@ def user_modules(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("spec, message", [
     ("no_such_module_xyz:make", "cannot import no_such_module_xyz (ModuleNotFoundError"),
-    ("broken_policy:make", "cannot import broken_policy (ModuleNotFoundError: No module named 'no_such_dependency_xyz')"),
+    ("broken_policy:make",
+     "cannot import broken_policy (ModuleNotFoundError: No module named 'no_such_dependency_xyz')"),
     ("bad_policies:missing", "bad_policies has no missing"),
     ("bad_policies:NOT_CALLABLE", "NOT_CALLABLE is a int, not a function"),
     ("bad_policies:needs_args", "needs_args() raised TypeError"),

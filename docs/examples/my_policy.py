@@ -7,7 +7,6 @@ it shows the interface. Run it through the evaluator unchanged:
     PYTHONPATH=docs/examples python -m eval.mtmv --ckpt my_policy:make_policy --tasks open_drawer --episodes 2
 """
 
-import numpy as np
 
 from polarnet_ms.data.pointcloud import PointCloudConfig, crop_mask, merge_cameras
 

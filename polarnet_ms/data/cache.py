@@ -14,8 +14,8 @@ Layout of a cache directory (default ``<dataset>/polarnet_cache/pc-<config key>/
 
 from __future__ import annotations
 
-from dataclasses import asdict
 import json
+from dataclasses import asdict
 from pathlib import Path
 from typing import Sequence
 
@@ -41,8 +41,10 @@ def cache_dir_for(dataset_dir: str | Path, cfg: PointCloudConfig, cache_root: st
     return root / f"pc-{cfg.key()}"
 
 
-def build_cache(episodes: Sequence[Episode], task: str, out: str | Path, cfg: PointCloudConfig) -> Path:
-    """Preprocess every episode (skipping those already written) and write meta.json."""
+def build_cache(episodes: Sequence[Episode], task: str, out: str | Path, cfg: PointCloudConfig,
+                keep_table: bool = False) -> Path:
+    """Preprocess every episode (skipping those already written) and write meta.json; ``keep_table``: the
+    task's ``keeps_table_points``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     for i in tqdm(range(len(episodes)), desc=f"point clouds {task}", unit="ep"):
@@ -50,7 +52,7 @@ def build_cache(episodes: Sequence[Episode], task: str, out: str | Path, cfg: Po
         if path.exists():
             continue
         ep = episodes[i]
-        clouds = [process_keystep(k, task, cfg) for k in ep.keysteps]
+        clouds = [process_keystep(k, keep_table, cfg) for k in ep.keysteps]
         arrays = dict(
             fts=np.concatenate([c.fts for c in clouds]),
             offsets=np.cumsum([0] + [len(c.fts) for c in clouds]).astype(np.int64),
@@ -61,7 +63,8 @@ def build_cache(episodes: Sequence[Episode], task: str, out: str | Path, cfg: Po
                                       "instructions": list(ep.instructions)})))
         with atomic_path(path) as tmp, tmp.open("wb") as f:
             np.savez(f, **arrays)
-    meta = {"version": CACHE_VERSION, "task": task, "num_episodes": len(episodes), "pointcloud": asdict(cfg)}
+    meta = {"version": CACHE_VERSION, "task": task, "keeps_table_points": keep_table, "num_episodes": len(episodes),
+            "pointcloud": asdict(cfg)}
     write_json(out / "meta.json", meta)
     return out
 
@@ -75,7 +78,8 @@ def read_meta(out: str | Path) -> dict:
     except (json.JSONDecodeError, UnicodeDecodeError):
         raise CacheError(f"corrupt cache metadata {path}") from None
     if meta.get("version") != CACHE_VERSION:
-        raise CacheError(f"cache {out} has version {meta.get('version')}, expected {CACHE_VERSION}; delete it to rebuild")
+        raise CacheError(f"cache {out} has version {meta.get('version')}, expected {CACHE_VERSION}; "
+                         "delete it to rebuild")
     return meta
 
 
@@ -96,8 +100,10 @@ def read_text_table(path: str | Path) -> dict[str, torch.Tensor]:
     try:
         table = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # a foreign pickle (UnpicklingError), a truncated file, ...
-        raise CacheError(f"cannot read {path} ({type(e).__name__}): delete it to encode the instructions again") from None
-    if not isinstance(table, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in table.items()):
+        raise CacheError(f"cannot read {path} ({type(e).__name__}): "
+                         "delete it to encode the instructions again") from None
+    if not isinstance(table, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
+                                              for k, v in table.items()):
         raise CacheError(f"{path} is not a table of instruction features: delete it to encode the instructions again")
     return table
 

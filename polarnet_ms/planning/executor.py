@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import sapien
 
+from ..maniskill_structs import rigid_body
+from ..random_streams import Stream, stream_rng
 from .collision import CollisionWorld
 from .kinematics import ARM_DOF, PandaKinematics
 from .planners import cartesian_line, joint_line, rrt_connect, shortcut
@@ -31,7 +33,7 @@ CLEARANCE_SLACK = 1e-3         # m: a body already inside the margin at a move's
 
 def planner_rng(seed: int) -> np.random.Generator:
     """The planner's generator for an episode: derived from its seed, independent of the scene draws."""
-    return np.random.default_rng([seed, 2])
+    return stream_rng(seed, Stream.PLANNER)
 
 
 class PlanningError(RuntimeError):
@@ -96,7 +98,7 @@ class ArmExecutor:
     def held_objects(self) -> list:
         """Rigid components of the task's graspable actors now held between the fingers."""
         agent = self.base.agent
-        return [obj._bodies[0] for obj in self.base.graspable() if bool(agent.is_grasping(obj)[0])]
+        return [rigid_body(obj) for obj in self.base.graspable() if bool(agent.is_grasping(obj)[0])]
 
     def world(self, ignore_touching: bool = True) -> CollisionWorld:
         """The collision world for a checked plan from the current configuration (``exact_margin``: see

@@ -25,9 +25,9 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.types import SimConfig
 
 from polarnet_ms.data.episode import CAMERAS, TABLE_TOP_Z, CameraFrame, Keystep
-
 from polarnet_ms.planning.feasibility import waypoints_reachable
 from polarnet_ms.planning.kinematics import PandaKinematics
+from polarnet_ms.random_streams import Stream, scene_rng, stream_rng
 
 from . import lowpoly_panda  # noqa: F401  (registers the "panda_lowpoly" agent)
 from .builders import build_box
@@ -75,11 +75,18 @@ SCENE_RULES = "spawn-boundary/object-frame-waypoints"
 MAX_EPISODE_STEPS = 10_000  # control steps; evaluation caps episodes by keysteps, not steps
 
 
-def register_task(env_id: str):
-    """Class decorator: register a task env with ManiSkill/gymnasium under ``env_id``."""
+# Every registered task's class by its RLBench name (``task_defs`` imports the suite's modules, which fill it).
+TASK_CLASSES: dict[str, type[RLBenchEnv]] = {}
+
+
+def register_task(task_name: str, version: int = 1):
+    """Class decorator: the task ``task_name`` (RLBench's name, e.g. ``open_drawer``), registered with
+    ManiSkill/gymnasium as its CamelCase env id (``OpenDrawer-v1``) and kept in :data:`TASK_CLASSES`."""
     def wrap(cls):
-        cls.env_id = env_id
-        return register_env(env_id, max_episode_steps=MAX_EPISODE_STEPS)(cls)
+        cls.task_name = task_name
+        cls.env_id = "".join(word.capitalize() for word in task_name.split("_")) + f"-v{version}"
+        TASK_CLASSES[task_name] = cls
+        return register_env(cls.env_id, max_episode_steps=MAX_EPISODE_STEPS)(cls)
     return wrap
 
 
@@ -92,7 +99,7 @@ class RLBenchEnv(BaseEnv):
 
     SUPPORTED_ROBOTS = ["panda_lowpoly", "panda"]
     SUPPORTED_REWARD_MODES = ["sparse", "none"]
-    task_name: str = ""
+    task_name: str = ""  # both set by @register_task
     env_id: str = ""
     variation_count: int = 1
     base_rotation_bounds: tuple[float, float] = (-np.pi, np.pi)
@@ -104,6 +111,10 @@ class RLBenchEnv(BaseEnv):
     feasibility_reach_margin: float = 0.0
     # Clearance (m) the planner keeps from obstacles; more where the arm's tracking lag meets clutter.
     planning_margin: float = 0.01
+    # PolarNet's point clouds keep the table's points for the tasks whose objects slide or lie flat on it
+    # (its preprocessing's list: slide_block_to_color_target, reach_and_drag, stack_blocks); recorded in
+    # each dataset (trajectory.json) and checkpoint.
+    keeps_table_points: bool = False
 
     # ----- hooks for tasks -------------------------------------------------------------------
     def load_task(self) -> None:
@@ -169,9 +180,9 @@ class RLBenchEnv(BaseEnv):
         super()._load_agent(options, sapien.Pose(p=ROBOT_BASE))
 
     def _load_scene(self, options: dict):
-        half = [(TABLE_X[1] - TABLE_X[0]) / 2, (TABLE_Y[1] - TABLE_Y[0]) / 2, TABLE_TOP_Z / 2]
+        size = [TABLE_X[1] - TABLE_X[0], TABLE_Y[1] - TABLE_Y[0], TABLE_TOP_Z]
         centre = [(TABLE_X[0] + TABLE_X[1]) / 2, (TABLE_Y[0] + TABLE_Y[1]) / 2, TABLE_TOP_Z / 2]
-        self.table = build_box(self.scene, "table", half, (0.55, 0.42, 0.32), body="static", density=1000.0,
+        self.table = build_box(self.scene, "table", size, (0.55, 0.42, 0.32), body="static", density=1000.0,
                                at=centre)
         self.ground = self._build_floor()
         self.load_task()
@@ -188,17 +199,18 @@ class RLBenchEnv(BaseEnv):
 
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         seed = int(self._episode_seed[0])
-        rng = np.random.default_rng(seed)
+        rng = scene_rng(seed)
         variation = options.get("variation")
         # Own stream for the variation draw: the scene is the same whether or not it was given.
-        drawn = int(np.random.default_rng([seed, 3]).integers(self.variation_count))
+        drawn = int(stream_rng(seed, Stream.VARIATION).integers(self.variation_count))
         self.variation = drawn if variation is None else int(variation)
         if not 0 <= self.variation < self.variation_count:
             raise VariationError(f"{self.task_name}: variation {variation} out of range "
                                  f"0..{self.variation_count - 1}")
         self.agent.reset(REST_QPOS)
-        self.agent.robot.set_joint_drive_targets(torch.tensor(REST_QPOS, dtype=torch.float32)[None], self.agent.robot.active_joints)
-        check_rng = np.random.default_rng([seed, 1])  # IK restarts must not shift the episode's draws
+        self.agent.robot.set_joint_drive_targets(torch.tensor(REST_QPOS, dtype=torch.float32)[None],
+                                                 self.agent.robot.active_joints)
+        check_rng = stream_rng(seed, Stream.RESET_CHECK)  # IK restarts must not shift the episode's draws
         # RLBench retries a placement its demo cannot reach and raises after PLACEMENT_TRIES; here the
         # last placement is kept and flagged, so callers record it (reason "reset_infeasible").
         self.reset_feasible = False
@@ -262,7 +274,7 @@ class RLBenchEnv(BaseEnv):
         from scipy.spatial.transform import Rotation
 
         for name in STATIC_CAMERAS:
-            camera = self._sensors[name].camera
+            camera = self.scene.sensors[name].camera
             pose = camera.get_local_pose().sp
             shift = rng.uniform(-factor, factor, 3) * 0.01
             turn = Rotation.from_euler("xyz", rng.uniform(-5 * factor, 5 * factor, 3), degrees=True).as_quat()
@@ -285,7 +297,7 @@ class RLBenchEnv(BaseEnv):
     def capture(self, gripper_open: float, frame: int = 0, cameras=CAMERAS) -> Keystep:
         """Render ``cameras`` now and return a :class:`Keystep` (RGB, depth m, intrinsics, extrinsics)."""
         self.scene.update_render(update_sensors=True, update_human_render_cameras=False)
-        sensors = {name: self._sensors[name] for name in cameras}
+        sensors = {name: self.scene.sensors[name] for name in cameras}
         for sensor in sensors.values():
             sensor.capture()
         frames = {}

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
+from ..maniskill_structs import entities, rigid_bodies
 from .poses import about_y, about_z
 
 WOOD = (0.72, 0.62, 0.48)
@@ -33,10 +34,11 @@ def friction_material(friction: float) -> sapien.physx.PhysxMaterial:
 
 def add_box(builder, at, half_size, rgb=None, collision: bool = True, density: float = 500.0,
             friction: float | sapien.physx.PhysxMaterial | None = None) -> None:
-    """A box of half extents ``half_size`` at ``at`` (a pose, or a centre point) in an actor or link
-    builder's frame: collision unless ``collision`` is False, of ``density`` kg/m^3 and ``friction``
-    (a coefficient, static = dynamic, or a PhysX material; None: the scene's default, 0.3), and a
-    visual of colour ``rgb`` unless it is None."""
+    """A box of half extents ``half_size`` (SAPIEN's convention for a shape in a builder; the actor builders
+    take full edge lengths) at ``at`` (a pose, or a centre point) in an actor or link builder's frame:
+    collision unless ``collision`` is False, of ``density`` kg/m^3 and ``friction`` (a coefficient, static =
+    dynamic, or a PhysX material; None: the scene's default, 0.3), and a visual of colour ``rgb`` unless it
+    is None."""
     pose = at if isinstance(at, sapien.Pose) else sapien.Pose(p=np.asarray(at, dtype=np.float64))
     if collision:
         physical = friction if friction is None or isinstance(friction, sapien.physx.PhysxMaterial) \
@@ -51,16 +53,16 @@ def half_extents(size) -> list[float]:
     return [float(s) / 2 for s in size]
 
 
-def build_box(scene, name: str, half_size, rgb, body: str = "dynamic", density: float = 500.0,
+def build_box(scene, name: str, size, rgb, body: str = "dynamic", density: float = 500.0,
               mass: float | None = None, friction: float | None = None, collision: bool = True,
               at=(0.0, 0.0, 0.0), initial_pose: sapien.Pose | None = None):
-    """A one-box actor (see :func:`add_box`): ``body`` "dynamic", "static" or "kinematic"; ``mass``
-    (kg, uniform) replaces ``density``; the box sits at ``at`` in the actor's frame, the actor at
-    ``initial_pose`` (default the origin)."""
+    """A one-box actor of full edge lengths ``size`` (3,) (see :func:`add_box`): ``body`` "dynamic", "static"
+    or "kinematic"; ``mass`` (kg, uniform) replaces ``density``; the box sits at ``at`` in the actor's frame,
+    the actor at ``initial_pose`` (default the origin)."""
     if mass is not None:
-        density = mass / float(np.prod(2 * np.asarray(half_size, dtype=np.float64)))
+        density = mass / float(np.prod(np.asarray(size, dtype=np.float64)))
     builder = scene.create_actor_builder()
-    add_box(builder, at, half_size, rgb, collision=collision, density=density, friction=friction)
+    add_box(builder, at, half_extents(size), rgb, collision=collision, density=density, friction=friction)
     builder.initial_pose = sapien.Pose() if initial_pose is None else initial_pose
     build = {"dynamic": builder.build, "static": builder.build_static, "kinematic": builder.build_kinematic}[body]
     return build(name=name)
@@ -74,18 +76,22 @@ def add_cylinder_z(builder, centre, radius, half_height, rgb, collision: bool = 
     builder.add_cylinder_visual(pose, radius, half_height, material=material(rgb))
 
 
+def with_solver_iterations(actor, iterations: int):
+    """``actor``, with PhysX solving the island it is in (it and a hand holding it) with at least ``iterations``
+    position iterations: the scene's 15 leave the pinch between the pads under-converged, and a carried
+    object creeps in the grip."""
+    for body in rigid_bodies(actor):
+        body.set_solver_position_iterations(iterations)
+    return actor
+
+
 def set_color(entity_like, rgb) -> None:
     """Recolour every render shape of an actor or link (ManiSkill struct or SAPIEN entity)."""
-    entities = [o.entity if hasattr(o, "entity") else o for o in getattr(entity_like, "_objs", [entity_like])]
-    for entity in entities:
+    for entity in entities(entity_like):
         body = entity.find_component_by_type(sapien.render.RenderBodyComponent)
         for shape in body.render_shapes:
             for part in shape.parts:
                 part.material.set_base_color([*rgb, 1.0])
-
-
-def build_static_box(scene, name: str, half_size, rgb):
-    return build_box(scene, name, half_size, rgb, body="static")
 
 
 @dataclass

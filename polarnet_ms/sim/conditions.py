@@ -2,7 +2,8 @@
 
 A condition is built in a task's ``init_episode`` and called with no arguments; it returns whether it
 holds now. Conditions that compare with the initial state (joint values) take it in ``start()``, which
-the environment calls once the scene has settled after the reset, before the first action. Stateful sets (ordered) keep their
+the environment calls once the scene has settled after the reset, before the first action. Stateful sets
+(ordered) keep their
 progress for the episode, as RLBench's ``ConditionSet(order_matters=True)`` does.
 """
 
@@ -14,8 +15,9 @@ import coal
 import sapien
 
 from polarnet_ms.coal_shapes import body_shapes, coal_box, coal_cylinder, coal_transform
+from polarnet_ms.maniskill_structs import rigid_body
 
-from .poses import grasping
+from .poses import grasping, task_local
 
 
 class Condition:
@@ -73,7 +75,7 @@ class DetectedIn(Condition):
         """``actor``: a ManiSkill Actor or Link (its first PhysX rigid body is tested)."""
         self.actor, self.volume, self.negated = actor, volume, negated
         self._volume = coal.CollisionObject(volume.geometry(), coal_transform(volume.world_pose()))
-        component = actor._bodies[0]
+        component = rigid_body(actor)
         self._parts = [(coal.CollisionObject(g, coal.Transform3s()), local) for g, local in body_shapes(component)]
         self._entity = component.entity
 
@@ -144,3 +146,9 @@ class AnyOf(Condition):
     def __call__(self) -> bool:
         return any(c() for c in self.conditions)
 
+
+def sensor_box(task_pose: sapien.Pose, xy, edge_xy, z0: float, height: float) -> Volume:
+    """RLBench's box proximity sensor: footprint ``edge_xy`` centred at task (x, y), detecting from
+    task height ``z0`` up ``height`` metres."""
+    centre = task_local(task_pose, (xy[0], xy[1], z0 + height / 2))
+    return Volume(centre, half_size=(edge_xy[0] / 2, edge_xy[1] / 2, height / 2))

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
-from .builders import ALONG_Z, WOOD, add_box, add_cylinder_z, friction_material, material
+from .builders import ALONG_Z, WOOD, add_box, add_cylinder_z, friction_material, material, with_solver_iterations
 from .meshes import cached_mesh_file
 
 
@@ -78,10 +78,7 @@ def build_wine_bottle(scene, name: str = "wine_bottle", solver_position_iteratio
     visual = cached_mesh_file("wine_bottle_v1.obj", lambda: trimesh.creation.revolve(_bottle_profile(), sections=20))
     builder.add_visual_from_file(visual, material=material(BOTTLE_GREEN))
     builder.initial_pose = sapien.Pose()
-    actor = builder.build(name=name)
-    for body in actor._bodies:
-        body.set_solver_position_iterations(solver_position_iterations)
-    return actor
+    return with_solver_iterations(builder.build(name=name), solver_position_iterations)
 
 
 @dataclass(frozen=True)
@@ -161,7 +158,8 @@ class GroceryShape:
         return self.size[2] - min(0.02, self.size[2] / 2)
 
 
-# RLBench order (`rlbench/tasks/put_groceries_in_cupboard.py`). Sizes are ours (RLBench's models are unavailable): YCB-like items
+# RLBench order (`rlbench/tasks/put_groceries_in_cupboard.py`). Sizes are ours (RLBench's models are
+# unavailable): YCB-like items
 # scaled to the Panda's 8 cm opening.
 GROCERIES = {
     "crackers": GroceryShape("box", (0.12, 0.05, 0.14), (0.85, 0.27, 0.12), 0.20),
@@ -209,7 +207,8 @@ class CupboardShape:
     ``interior_height`` tall, room for the hand, wrist and forearm above an item set on the shelf.
     The roof and the sides stand ``recess`` behind the shelf's front edge, clear of the Panda's hand
     at its start pose (at the roof's height, up to 3.2 cm behind the shelf's front for the placements
-    the workspace allows: a roof flush with the front touched it in every scene). Its back is open above a ``back_lip`` tall rail, so the
+    the workspace allows: a roof flush with the front touched it in every scene). Its back is open above a
+    ``back_lip`` tall rail, so the
     front camera (behind it) sees through."""
     front_x: float = 0.08
     depth: float = 0.26
