@@ -50,6 +50,7 @@ from .data.dataset import DatasetError, DemoDataset
 from .data.episode import CAMERAS
 from .data.pointcloud import PointCloudConfig, sample_points
 from .model.geometry import build_geometry
+from .model.heads import RotationOpenHead
 from .model.polarnet import PolarNet, PolarNetConfig
 from .model.rotation import euler_bins
 from .model.text_encoder import TextEncoder, pad_tokens
@@ -412,12 +413,18 @@ def _load_data(cfg: TrainConfig, build: bool):
     return caches, val_caches, text
 
 
+HEAD_OUTPUT_LAYER = "rotation.mlp.3"     # PolarNet's last rotation/open/collision layer (RotationOpenHead.output_rows)
+
+
 def init_weights(model: PolarNet, ck: dict, path: str, model_config: dict, text_encoder: str) -> None:
     """Load checkpoint ``ck``'s weights (read from ``path``: a run's checkpoint or an exported one, any
     float dtype) into ``model``; TrainError unless it was trained with the same model config and text
-    encoder."""
-    heads = asdict(PolarNetConfig.from_dict(ck["model_config"]))
-    if {**heads, "collision_head": None} != {**model_config, "collision_head": None}:
+    encoder. The heads may differ: with or without the collision output, a quaternion or Euler bins. The
+    last layer's rows that mean the same (open, collision, a rotation of the same kind) are copied; the
+    others keep their fresh initialisation."""
+    theirs = asdict(PolarNetConfig.from_dict(ck["model_config"]))
+    heads = {"collision_head": None, "rotation_bins": None}
+    if {**theirs, **heads} != {**model_config, **heads}:
         raise TrainError(f"--init {path} has another model config than this run: give the same --width, "
                          f"--num-layers and point features")
     if ck["text_encoder"]["name"] != text_encoder:
@@ -425,10 +432,16 @@ def init_weights(model: PolarNet, ck: dict, path: str, model_config: dict, text_
                          f"this run uses {text_encoder}")
     weights = {k: v.float() for k, v in ck["model"].items()}
     own = model.state_dict()
-    for name, value in weights.items():   # a head with or without the collision output: shared rows only
-        if value.shape != own[name].shape and value.shape[1:] == own[name].shape[1:]:
-            rows = min(len(value), len(own[name]))
-            weights[name] = torch.cat([value[:rows], own[name][rows:]])[:len(own[name])]
+    rows_of = RotationOpenHead.output_rows
+    src = rows_of(theirs["rotation_bins"], theirs["collision_head"])
+    dst = rows_of(model_config["rotation_bins"], model_config["collision_head"])
+    if src != dst:
+        shared = [k for k in dst if k in src and (k != "rotation" or src[k] == dst[k])]
+        for name in (f"{HEAD_OUTPUT_LAYER}.weight", f"{HEAD_OUTPUT_LAYER}.bias"):
+            merged = own[name].clone()
+            for k in shared:
+                merged[dst[k]] = weights[name][src[k]]
+            weights[name] = merged
     model.load_state_dict(weights)
 
 

@@ -67,3 +67,31 @@ def test_resume_keeps_the_stage_budget_unless_given(tmp_path):
     changed = train.resumed_config(train.TrainConfig(resume=True, stop_after_hours=1.0), ck, tmp_path / "last.pt",
                                    given={"resume", "out", "stop_after_hours"})
     assert changed.stop_after_hours == 1.0
+
+
+def test_init_across_heads_copies_the_rows_that_mean_the_same():
+    """A quaternion checkpoint without the collision output starts a run with Euler bins and the collision
+    output: every shared layer and the open row are copied, the new rotation and collision rows are not."""
+    from dataclasses import asdict
+
+    from polarnet_ms.model.polarnet import PolarNet, PolarNetConfig
+
+    base = dict(in_channels=10, width=16, num_layers=1, text_dim=384)
+    torch.manual_seed(0)
+    old = PolarNet(PolarNetConfig(**base, collision_head=False, rotation_bins=0))
+    torch.manual_seed(1)
+    new_cfg = PolarNetConfig(**base, collision_head=True, rotation_bins=72)
+    new = PolarNet(new_cfg)
+    fresh = {k: v.clone() for k, v in new.state_dict().items()}
+    ck = {"model": old.state_dict(), "model_config": asdict(old.cfg), "text_encoder": {"name": "minilm"}}
+    train.init_weights(new, ck, "old.pt", asdict(new_cfg), "minilm")
+    got, src = new.state_dict(), old.state_dict()
+    layer = train.HEAD_OUTPUT_LAYER
+    assert all(torch.equal(got[k], src[k]) for k in src if not k.startswith(layer))
+    w = got[f"{layer}.weight"]                                             # (216 + 2, c) rows
+    assert torch.equal(w[216], src[f"{layer}.weight"][4])                  # open: the quaternion's row 4
+    assert torch.equal(w[:216], fresh[f"{layer}.weight"][:216])            # rotation bins: fresh
+    assert torch.equal(w[217], fresh[f"{layer}.weight"][217])              # collision: fresh
+    with pytest.raises(train.TrainError, match="another model config"):
+        train.init_weights(PolarNet(PolarNetConfig(**{**base, "width": 8})), ck, "old.pt",
+                           asdict(PolarNetConfig(**{**base, "width": 8})), "minilm")

@@ -45,6 +45,13 @@ class RotationOpenHead(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(c_in, c_in // 2), nn.LeakyReLU(0.02), nn.Dropout(dropout),
                                  nn.Linear(c_in // 2, self.rot_dim + (2 if collision else 1)))
 
+    @staticmethod
+    def output_rows(rotation_bins: int, collision: bool) -> dict[str, slice]:
+        """The last layer's output rows by meaning: ``rotation`` (4 or 3 x bins), ``open``, ``collision``."""
+        r = 3 * rotation_bins if rotation_bins else 4
+        rows = {"rotation": slice(0, r), "open": slice(r, r + 1)}
+        return {**rows, "collision": slice(r + 1, r + 2)} if collision else rows
+
     def forward(self, fused) -> dict:
         # fused (B, M, 24w) -> quat (B, 4) xyzw unit norm, open_logit (B,), [collision_logit (B,)],
         # [rot_logits (B, 3, bins)]
