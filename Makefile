@@ -2,7 +2,7 @@
 PY := .venv/bin/python
 OUT ?= runs/pipeline
 
-.PHONY: setup demo demo-shipped test test-slow lint bench datasets reproduce-open-drawer
+.PHONY: setup demo demo-shipped test test-slow lint bench datasets reproduce-open-drawer multitask18-stage multitask18-eval
 
 setup:
 	@bash scripts/setup.sh
@@ -61,3 +61,25 @@ reproduce-open-drawer: setup
 	$(PY) -m eval.mtmv --ckpt checkpoints/open_drawer.pt --tasks open_drawer --episodes 25 --out $(OD_EVAL)-shipped
 	$(PY) -m eval.compare $(OD_EVAL)-shipped $(OD_EVAL)-reproduced --labels shipped,reproduced
 	@echo "success along the run: $(OD_RUN)/open_drawer.png (the shipped one: docs/results/open_drawer.png)"
+
+# docs/RESULTS.md, the 18-task model: one stage of at most 2.4 h of the mt18 recipe per call, then its export to
+# checkpoints/multitask18.pt (commit it). The stage resumes the run directory when it survived, continues the
+# exported checkpoint's schedule on a fresh machine, and otherwise starts from checkpoints/multitask3.pt. Call
+# it again until the run reaches step 3,000 (~5 stages on a 2-core AVX2-only CPU); multitask18-eval then
+# tables the 25 test episodes of every task in both collision modes.
+MT18_RUN ?= runs/mt18
+MT18_EVAL ?= runs/eval/multitask18
+MT18_DATA = --datasets $(DATA)/demos/* --val-datasets $(DATA)/val/* --out $(MT18_RUN) --preset mt18  # globbed when run
+multitask18-stage: datasets
+	@if [ -f $(MT18_RUN)/last.pt ]; then set -x; $(PY) -m polarnet_ms.train --out $(MT18_RUN) --resume; \
+	elif [ -f checkpoints/multitask18.pt ]; then set -x; \
+		$(PY) -m polarnet_ms.train $(MT18_DATA) --init checkpoints/multitask18.pt --init-continue; \
+	else set -x; $(PY) -m polarnet_ms.train $(MT18_DATA) --init checkpoints/multitask3.pt; fi
+	$(PY) -m polarnet_ms.export --ckpt $(MT18_RUN)/last.pt --out checkpoints/multitask18.pt
+
+multitask18-eval: setup
+	$(PY) -m eval.mtmv --ckpt checkpoints/multitask18.pt --tasks all --episodes 25 --workers $(WORKERS) \
+		--collisions check --out $(MT18_EVAL)-check
+	$(PY) -m eval.mtmv --ckpt checkpoints/multitask18.pt --tasks all --episodes 25 --workers $(WORKERS) \
+		--collisions ignore --out $(MT18_EVAL)-ignore
+	$(PY) -m eval.compare $(MT18_EVAL)-check $(MT18_EVAL)-ignore --label check --label ignore
