@@ -59,3 +59,23 @@ def test_a_malformed_rates_file_is_one_line(tmp_path, content):
     with pytest.raises(tasks_doc.TasksDocError) as err:
         tasks_doc.load_rates(path)
     assert "\n" not in str(err.value) and str(path) in str(err.value)
+
+
+def test_expert_rates_collects_datasets_and_both_evaluations(tmp_path):
+    spec = importlib.util.spec_from_file_location("expert_rates", ROOT / "scripts" / "expert_rates.py")
+    rates = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rates)
+    (tmp_path / "turn_tap").mkdir()
+    (tmp_path / "turn_tap" / "summary.json").write_text(json.dumps({"task": "turn_tap", "successes": 100,
+                                                                    "attempts": 103}))
+    for mode, wins in (("ignore", 25), ("check", 23)):
+        (tmp_path / mode).mkdir()
+        (tmp_path / mode / "report.json").write_text(json.dumps(
+            {"collisions": mode, "per_task": {"turn_tap": {"successes": wins, "n": 25}}}))
+    out = tmp_path / "rates.json"
+    out.write_text(json.dumps({"close_jar": {"scripted": [99, 100]}}))     # kept: not measured again
+    args = ["--datasets", str(tmp_path / "turn_tap"), "--ignore", str(tmp_path / "ignore"), "--out", str(out)]
+    assert rates.main([*args, "--check", str(tmp_path / "check")]) == 0
+    assert json.loads(out.read_text()) == {"close_jar": {"scripted": [99, 100]}, "turn_tap": {
+        "scripted": [100, 103], "pose_only_ignore": [25, 25], "pose_only_check": [23, 25]}}
+    assert rates.main([*args, "--check", str(tmp_path / "ignore")]) == 2   # a run of the other mode
