@@ -2,7 +2,7 @@
 PY := .venv/bin/python
 OUT ?= runs/pipeline
 
-.PHONY: setup demo demo-shipped test test-slow lint bench datasets reproduce-open-drawer multitask18-stage multitask18-eval
+.PHONY: setup demo demo-shipped test test-slow lint bench datasets reproduce-open-drawer multitask18-stage multitask18-eval reproduce-multitask18
 
 setup:
 	@bash scripts/setup.sh
@@ -62,24 +62,37 @@ reproduce-open-drawer: setup
 	$(PY) -m eval.compare $(OD_EVAL)-shipped $(OD_EVAL)-reproduced --labels shipped,reproduced
 	@echo "success along the run: $(OD_RUN)/open_drawer.png (the shipped one: docs/results/open_drawer.png)"
 
-# docs/RESULTS.md, the 18-task model: one stage of at most 2.4 h of the mt18 recipe per call, then its export to
-# checkpoints/multitask18.pt (commit it). The stage resumes the run directory when it survived, continues the
-# exported checkpoint's schedule on a fresh machine, and otherwise starts from checkpoints/multitask3.pt. Call
-# it again until the run reaches step 3,000 (~5 stages on a 2-core AVX2-only CPU); multitask18-eval then
-# tables the 25 test episodes of every task in both collision modes.
+# docs/RESULTS.md, the 18-task model. multitask18-stage: one stage of at most 2.4 h of the mt18 recipe, then its
+# export to MT18_CKPT (the shipped checkpoints/multitask18.pt: commit it). A stage resumes the run directory when
+# it survived, continues the exported checkpoint's schedule on a fresh machine, and otherwise starts from
+# checkpoints/multitask3.pt. reproduce-multitask18: the whole recipe again, stage after stage until step 3,000
+# (~5 stages on a 2-core AVX2-only CPU), into runs/ only, then its 25 test episodes per task in both collision
+# modes beside the shipped checkpoint's. multitask18-eval: the shipped checkpoint's table.
 MT18_RUN ?= runs/mt18
+MT18_CKPT ?= checkpoints/multitask18.pt
 MT18_EVAL ?= runs/eval/multitask18
+MT18_REPRO ?= runs/mt18-reproduced
 MT18_DATA = --datasets $(DATA)/demos/* --val-datasets $(DATA)/val/* --out $(MT18_RUN) --preset mt18  # globbed when run
 multitask18-stage: datasets
 	@if [ -f $(MT18_RUN)/last.pt ]; then set -x; $(PY) -m polarnet_ms.train --out $(MT18_RUN) --resume; \
-	elif [ -f checkpoints/multitask18.pt ]; then set -x; \
-		$(PY) -m polarnet_ms.train $(MT18_DATA) --init checkpoints/multitask18.pt --init-continue; \
+	elif [ -f $(MT18_CKPT) ]; then set -x; \
+		$(PY) -m polarnet_ms.train $(MT18_DATA) --init $(MT18_CKPT) --init-continue; \
 	else set -x; $(PY) -m polarnet_ms.train $(MT18_DATA) --init checkpoints/multitask3.pt; fi
-	$(PY) -m polarnet_ms.export --ckpt $(MT18_RUN)/last.pt --out checkpoints/multitask18.pt
+	$(PY) -m polarnet_ms.export --ckpt $(MT18_RUN)/last.pt --out $(MT18_CKPT)
 
+# the 25 test episodes of every task in both collision modes: CKPT_18's table (EVAL_18: where it goes)
+CKPT_18 ?= $(MT18_CKPT)
+EVAL_18 ?= $(MT18_EVAL)
 multitask18-eval: setup
-	$(PY) -m eval.mtmv --ckpt checkpoints/multitask18.pt --tasks all --episodes 25 --workers $(WORKERS) \
-		--collisions check --out $(MT18_EVAL)-check
-	$(PY) -m eval.mtmv --ckpt checkpoints/multitask18.pt --tasks all --episodes 25 --workers $(WORKERS) \
-		--collisions ignore --out $(MT18_EVAL)-ignore
-	$(PY) -m eval.compare $(MT18_EVAL)-check $(MT18_EVAL)-ignore --label check --label ignore
+	$(PY) -m eval.mtmv --ckpt $(CKPT_18) --tasks all --episodes 25 --workers $(WORKERS) --collisions ignore \
+		--out $(EVAL_18)-ignore
+	$(PY) -m eval.mtmv --ckpt $(CKPT_18) --tasks all --episodes 25 --workers $(WORKERS) --collisions check \
+		--out $(EVAL_18)-check
+	$(PY) -m eval.compare $(EVAL_18)-ignore $(EVAL_18)-check --label ignore --label check
+
+reproduce-multitask18: datasets
+	until [ -f $(MT18_REPRO)/last.pt ] && $(PY) scripts/run_finished.py $(MT18_REPRO)/last.pt; do \
+		$(MAKE) multitask18-stage MT18_RUN=$(MT18_REPRO) MT18_CKPT=$(MT18_REPRO)/multitask18.pt || exit 1; done
+	$(MAKE) multitask18-eval CKPT_18=$(MT18_REPRO)/multitask18.pt EVAL_18=$(MT18_REPRO)/eval
+	$(MAKE) multitask18-eval
+	$(PY) -m eval.compare $(MT18_EVAL)-ignore $(MT18_REPRO)/eval-ignore --label shipped --label reproduced

@@ -1,6 +1,9 @@
 """A long recipe in stages: a run ends on a time budget, and the next stage continues its schedule from
 the exported checkpoint on a machine without the run directory (--init ... --init-continue)."""
 
+import sys
+from pathlib import Path
+
 import pytest
 import torch
 
@@ -9,6 +12,9 @@ from polarnet_ms.data.cache import build_cache
 from polarnet_ms.data.dataset import DemoDataset
 from polarnet_ms.data.pointcloud import PointCloudConfig
 from polarnet_ms.export import export
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+import run_finished  # noqa: E402
 
 TINY = ["--npoints", "512", "--width", "16", "--num-layers", "1", "--batch-episodes", "2", "--warmup-steps", "2",
         "--save-every", "2", "--log-every", "1"]
@@ -27,6 +33,7 @@ def test_stop_after_hours_ends_the_run_with_a_checkpoint(cache, tmp_path):
                        "--out", str(tmp_path / "run")]) == 0
     ck = torch.load(tmp_path / "run" / "last.pt", weights_only=True)
     assert ck["step"] == 1 and ck["train_config"]["num_steps"] == 6 and ck["wall_s"] > 0
+    assert run_finished.main([str(tmp_path / "run" / "last.pt")]) == 1      # the staged recipe goes on
 
 
 def test_init_continue_goes_on_with_the_schedule(cache, tmp_path, capsys):
@@ -40,6 +47,7 @@ def test_init_continue_goes_on_with_the_schedule(cache, tmp_path, capsys):
                        "--out", str(tmp_path / "s2")]) == 0
     after_one = torch.load(tmp_path / "s2" / "last.pt", weights_only=True)
     assert after_one["step"] == 4 and after_one["wall_s"] > stage1["wall_s"]
+    assert run_finished.main([str(tmp_path / "stage1.pt")]) == 2            # an export has no schedule state
     # one step at the re-warmed rate (1/REWARM_STEPS of the schedule's: ~2e-5 here) moved the weights, but
     # little (BatchNorm's running statistics are not weights)
     moved = max(float((after_one["model"][k].float() - v.float()).abs().max()) for k, v in stage1["model"].items()
