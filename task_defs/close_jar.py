@@ -40,6 +40,7 @@ from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped,
 from polarnet_ms.sim.kitchen import JAR, build_jar, build_lid
 from polarnet_ms.sim.poses import about_z, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary
+from polarnet_ms.sim.variations import Variations
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 LID_AT = np.array([0.043, 0.277, JAR.lid_height / 2])   # lid centre in the task frame
@@ -50,10 +51,15 @@ HAND_YAW = np.pi
 # TCP on the lid, from its centre: fingertips (9.5 mm past the TCP) 4.5 mm above the lid's bottom.
 GRASP_ABOVE_CENTRE = 0.004
 
+TEMPLATES = ("close the {colour} jar", "screw on the {colour} jar lid",
+             "grasping the lid, lift it from the table and use it to seal the {colour} jar",
+             "pick up the lid from the table and put it on the {colour} jar")
+
 
 @register_task("close_jar")
 class CloseJar(RLBenchEnv):
-    variation_count = 20
+    # RLBench: colour i paints jar i % 2, the target; the other jar gets another colour.
+    variations = Variations.listed(TEMPLATES, ["colour", "jar"], [(c, i % 2) for i, c in enumerate(COLORS)])
     base_rotation_bounds = (-0.6 * np.pi, 0.6 * np.pi)
     task_bounds = ((-0.1665, 0.1665), (-0.2755, 0.31))  # the jar boundary and the lid
     feasibility_joint_margin = 0.1  # rad: a line accepted at reset must not break from the arm's actual start
@@ -62,23 +68,16 @@ class CloseJar(RLBenchEnv):
         self.jars = [build_jar(self.scene, f"jar{k}") for k in range(2)]
         self.lid = build_lid(self.scene, "jar_lid0")
 
-    @classmethod
-    def instructions(cls, variation):
-        colour = COLORS[variation][0]
-        return [f"close the {colour} jar", f"screw on the {colour} jar lid",
-                f"grasping the lid, lift it from the table and use it to seal the {colour} jar",
-                f"pick up the lid from the table and put it on the {colour} jar"]
-
-    def init_episode(self, variation, rng):
-        self.target = self.jars[variation % 2]
-        other = int(rng.choice([k for k in range(len(COLORS)) if k != variation]))
-        set_color(self.target, COLORS[variation][1])
-        set_color(self.jars[1 - variation % 2], COLORS[other][1])
+    def init_episode(self, values, rng):
+        self.target = self.jars[values.jar]
+        other = int(rng.choice([k for k, c in enumerate(COLORS) if c != values.colour]))
+        set_color(self.target, values.colour.rgb)
+        set_color(self.jars[1 - values.jar], COLORS[other].rgb)
         boundary = SpawnBoundary(centre=(0.0, -0.089), half_size=(0.1665, 0.1865))
         drawn = [boundary.sample(rng, (JAR.body_radius, JAR.body_radius), min_distance=0.01) for _ in self.jars]
         # The lid and the jars are round: the lid's and the target jar's frames are turned (the scene is the
         # same) so that their x axes point from the lid to the target jar, as the layout shows it.
-        towards = drawn[variation % 2][0] - LID_AT[:2]
+        towards = drawn[values.jar][0] - LID_AT[:2]
         facing = float(np.arctan2(towards[1], towards[0]))
         for jar, (xy, yaw) in zip(self.jars, drawn):
             jar.set_pose(self.task_pose * yaw_pose([xy[0], xy[1], JAR.frame_z], facing if jar is self.target else yaw))

@@ -46,6 +46,7 @@ from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, sensor_box
 from polarnet_ms.sim.poses import nearest_equivalent, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.shapes import PEG, RING, build_peg_base, build_square_ring, carry_held
 from polarnet_ms.sim.spawn import SpawnBoundary
+from polarnet_ms.sim.variations import Variations
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 BASE_Y = -0.075
@@ -57,10 +58,13 @@ DETECTOR_HEIGHT = 0.05
 GRASP_Z = 0.0125                        # TCP above the table: fingertips 3 mm above it
 ABOVE, LIFT_Z, ABOVE_PILLAR_Z, RELEASE_Z = 0.10, 0.22, 0.217, 0.129
 
+TEMPLATES = ("put the ring on the {colour} spoke", "slide the ring onto the {colour} colored spoke",
+             "place the ring onto the {colour} spoke")
+
 
 @register_task("insert_onto_square_peg")
 class InsertOntoSquarePeg(RLBenchEnv):
-    variation_count = 20
+    variations = Variations.product(TEMPLATES, colour=COLORS)
     task_bounds = ((-0.20, 0.20), (-0.125, 0.20))  # the base and the ring's boundary
     feasibility_joint_margin = 0.15  # rad: the carried ring's poses are predicted at reset
 
@@ -68,21 +72,15 @@ class InsertOntoSquarePeg(RLBenchEnv):
         self.base, self.pillars = build_peg_base(self.scene, "square_base")
         self.ring = build_square_ring(self.scene, "square_ring")
 
-    @classmethod
-    def instructions(cls, variation):
-        colour = COLORS[variation][0]
-        return [f"put the ring on the {colour} spoke", f"slide the ring onto the {colour} colored spoke",
-                f"place the ring onto the {colour} spoke"]
-
-    def init_episode(self, variation, rng):
+    def init_episode(self, values, rng):
         self.base.set_pose(task_local(self.task_pose, (0.0, BASE_Y, 0.0)))
         for x, pillar in zip(PEG.pillar_x, self.pillars):
             pillar.set_pose(task_local(self.task_pose, (x, BASE_Y, PEG.base[2])))
         self.target = int(rng.integers(len(self.pillars)))
-        others = rng.choice([i for i in range(len(COLORS)) if i != variation], size=2, replace=False)
+        others = rng.choice([i for i, c in enumerate(COLORS) if c != values.colour], size=2, replace=False)
         colours = iter(int(i) for i in others)
         for k, pillar in enumerate(self.pillars):
-            set_color(pillar, COLORS[variation if k == self.target else next(colours)][1])
+            set_color(pillar, values.colour.rgb if k == self.target else COLORS[next(colours)].rgb)
         boundary = SpawnBoundary(centre=BOUNDARY_CENTRE, half_size=BOUNDARY_HALF)
         xy, yaw = boundary.sample(rng, (RING.outer / 2, RING.outer / 2))
         self.ring.set_pose(task_local(self.task_pose, (xy[0], xy[1], RING.height / 2), yaw))

@@ -53,6 +53,7 @@ from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped,
 from polarnet_ms.sim.lamp_and_safe import BULB, HOLDER, LAMP, build_bulb, build_holder, build_lamp
 from polarnet_ms.sim.poses import about_z, task_local
 from polarnet_ms.sim.spawn import SpawnBoundary
+from polarnet_ms.sim.variations import Variations
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 LAMP_XY = (0.033, 0.002)
@@ -72,10 +73,16 @@ SEAT_GAP = 0.002                # the screw stops this much above the seated pos
 HAND_YAW = np.pi
 GRASP_YAW = HAND_YAW + BULB.face_period / 2     # the hand's yaw in the target bulb's frame
 
+TEMPLATES = ("screw in the {colour} light bulb", "screw the light bulb from the {colour} holder into the lamp",
+             "pick up the light bulb from the {colour} stand, lift it up to just above the lamp, then screw it "
+             "down into the lamp in a clockwise fashion",
+             "put the light bulb from the {colour} casing into the lamp")
+
 
 @register_task("light_bulb_in")
 class LightBulbIn(RLBenchEnv):
-    variation_count = 20
+    # RLBench: colour i paints holder i % 2, whose bulb is the target; the other holder gets another colour.
+    variations = Variations.listed(TEMPLATES, ["colour", "holder"], [(c, i % 2) for i, c in enumerate(COLORS)])
     task_bounds = ((-0.1665, 0.1665), (LAMP_XY[1] - LAMP.foot_radius, BOUNDARY_CENTRE[1] + BOUNDARY_HALF[1]))
 
     def load_task(self):
@@ -83,20 +90,11 @@ class LightBulbIn(RLBenchEnv):
         self.holders = [build_holder(self.scene, f"bulb_holder{k}") for k in range(2)]
         self.bulbs = [build_bulb(self.scene, f"bulb_phys{k}") for k in range(2)]
 
-    @classmethod
-    def instructions(cls, variation):
-        colour = COLORS[variation][0]
-        return [f"screw in the {colour} light bulb",
-                f"screw the light bulb from the {colour} holder into the lamp",
-                f"pick up the light bulb from the {colour} stand, lift it up to just above the lamp, then screw it "
-                f"down into the lamp in a clockwise fashion",
-                f"put the light bulb from the {colour} casing into the lamp"]
-
-    def init_episode(self, variation, rng):
-        self.target = self.bulbs[variation % 2]
-        other = int(rng.choice([k for k in range(len(COLORS)) if k != variation]))
-        set_color(self.holders[variation % 2], COLORS[variation][1])
-        set_color(self.holders[1 - variation % 2], COLORS[other][1])
+    def init_episode(self, values, rng):
+        self.target = self.bulbs[values.holder]
+        other = int(rng.choice([k for k, c in enumerate(COLORS) if c != values.colour]))
+        set_color(self.holders[values.holder], values.colour.rgb)
+        set_color(self.holders[1 - values.holder], COLORS[other].rgb)
         boundary = SpawnBoundary(centre=BOUNDARY_CENTRE, half_size=BOUNDARY_HALF)
         stands = []
         for holder in self.holders:
@@ -105,7 +103,7 @@ class LightBulbIn(RLBenchEnv):
             stands.append((xy, rng.uniform(-np.pi, np.pi)))
         # The lamp and the bulbs are round: the lamp's frame is turned (the scene is the same) to point its x
         # axis from the target's stand to the lamp, as the layout shows it, and the target bulb to match.
-        towards = np.asarray(LAMP_XY) - stands[variation % 2][0]
+        towards = np.asarray(LAMP_XY) - stands[values.holder][0]
         facing = float(np.arctan2(towards[1], towards[0]))
         self.lamp.set_pose(task_local(self.task_pose, (*LAMP_XY, 0.0), facing))
         for holder, bulb, (xy, yaw) in zip(self.holders, self.bulbs, stands):

@@ -33,9 +33,12 @@ from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
 from polarnet_ms.sim.kitchen import GRILL, MEATS, build_grill, build_meat
 from polarnet_ms.sim.poses import about_z
+from polarnet_ms.sim.variations import Variations
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 OPTIONS = ("chicken", "steak")
+TEMPLATES = ("take the {meat} off the grill", "pick up the {meat} and place it next to the grill",
+             "remove the {meat} from the grill and set it down to the side")
 MEAT_Y = {"chicken": 0.08, "steak": -0.07}      # on the grate, task frame
 SHELF_CENTRE = np.array([0.0, sum(GRILL.shelf_y) / 2, GRILL.top])
 SUCCESS_HALF = (0.11, 0.095, 0.05)               # the sensor box rests on the shelf
@@ -48,7 +51,7 @@ GRASP_YAW = 0.0
 
 @register_task("meat_off_grill")
 class MeatOffGrill(RLBenchEnv):
-    variation_count = 2
+    variations = Variations.product(TEMPLATES, meat=OPTIONS)
     task_bounds = ((-GRILL.half_x, GRILL.half_x), (GRILL.shelf_y[0], GRILL.half_y))
     feasibility_joint_margin = 0.1  # rad: a line accepted at reset must not break from the arm's actual start
 
@@ -56,13 +59,8 @@ class MeatOffGrill(RLBenchEnv):
         self.grill = build_grill(self.scene)
         self.meats = [build_meat(self.scene, name) for name in OPTIONS]
 
-    @classmethod
-    def instructions(cls, variation):
-        option = OPTIONS[variation]
-        return [f"take the {option} off the grill", f"pick up the {option} and place it next to the grill",
-                f"remove the {option} from the grill and set it down to the side"]
-
-    def init_episode(self, variation, rng):
+    def init_episode(self, values, rng):
+        self.meat = OPTIONS.index(values.meat)  # into self.meats
         self.grill.set_pose(self.task_pose)
         for name, meat in zip(OPTIONS, self.meats):
             meat.set_pose(self.task_pose * sapien.Pose(p=[0.0, MEAT_Y[name], GRILL.top + MEATS[name].rest_height]))
@@ -70,14 +68,14 @@ class MeatOffGrill(RLBenchEnv):
             meat.set_angular_velocity(np.zeros(3))
         sensor = Volume(self.task_pose * sapien.Pose(p=SHELF_CENTRE + [0, 0, SUCCESS_HALF[2]]), half_size=SUCCESS_HALF)
         return ConditionSet([NothingGrasped(self.agent, self.graspable()),
-                             DetectedIn(self.meats[variation], sensor)])
+                             DetectedIn(self.meats[self.meat], sensor)])
 
     def graspable(self):
         return list(self.meats)
 
     def expert(self):
-        name, shape = OPTIONS[self.variation], MEATS[OPTIONS[self.variation]]
-        meat, grill = self.meats[self.variation].pose.sp, self.grill.pose.sp
+        name, shape = self.values.meat, MEATS[self.values.meat]
+        meat, grill = self.meats[self.meat].pose.sp, self.grill.pose.sp
         hand = about_z(GRASP_YAW) * TOP_DOWN
         at = lambda frame, xyz: frame * sapien.Pose(p=np.asarray(xyz, dtype=np.float64)) * hand  # noqa: E731
         grasp = shape.grasp_above_centre

@@ -16,29 +16,25 @@ import sapien
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.builders import build_chest_of_drawers
 from polarnet_ms.sim.conditions import JointMoved
+from polarnet_ms.sim.variations import Variations
 from polarnet_ms.sim.waypoints import HORIZONTAL_GRASP, Waypoint
 
-OPTIONS = ("bottom", "middle", "top")
+OPTIONS = ("bottom", "middle", "top")  # the chest's drawers (joints) 0, 1, 2
+TEMPLATES = ("open the {drawer} drawer", "grip the {drawer} handle and pull the {drawer} drawer open",
+             "slide the {drawer} drawer open")
 
 
 @register_task("open_drawer")
 class OpenDrawer(RLBenchEnv):
-    variation_count = 3
+    variations = Variations.product(TEMPLATES, drawer=OPTIONS)
     base_rotation_bounds = (-np.pi / 8, np.pi / 8)
     task_bounds = ((-0.2, 0.2), (-0.2, 0.45))  # the chest plus the pulled-out drawer
 
     def load_task(self):
         self.chest = build_chest_of_drawers(self.scene)
 
-    @classmethod
-    def instructions(cls, variation):
-        option = OPTIONS[variation]
-        return [f"open the {option} drawer",
-                f"grip the {option} handle and pull the {option} drawer open",
-                f"slide the {option} drawer open"]
-
-    def init_episode(self, variation, rng):
-        self.drawer = variation  # index into OPTIONS
+    def init_episode(self, values, rng):
+        self.drawer = OPTIONS.index(values.drawer)  # the drawer's joint
         self.chest.articulation.set_root_pose(self.task_pose)
         self.chest.articulation.set_qpos(np.zeros(3))
         return JointMoved(self.chest.articulation, self.drawer, 0.15)

@@ -54,6 +54,7 @@ from polarnet_ms.sim.conditions import AnyOf, ConditionSet, DetectedIn, NothingG
 from polarnet_ms.sim.cups import MUG, MUG_TREE, build_mug, build_mug_tree
 from polarnet_ms.sim.poses import about_y, pose_in_hand, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary
+from polarnet_ms.sim.variations import Variations
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 TREE_AT, TREE_YAW = (0.03, -0.149), np.deg2rad(49.0)
@@ -73,10 +74,18 @@ GRASP_YAW = (0.0, 0.0, 0.0)  # hand yaw minus the mug's at the grasp of mug k (0
 # measured by letting mugs released at ``hang_pose`` swing out for 30 s on spokes 0 and 1.
 HANGING_IN_SPOKE = sapien.Pose([-0.025, -0.030, -0.051], [0.397, -0.624, -0.237, -0.630])
 
+ONE_MUG = ("place 1 cup on the cup holder", "pick up one cup and put it on the mug tree",
+           "move 1 mug from the table to the cup holder",
+           "pick up one cup and slide its handle onto a spoke on the mug holder")
+SEVERAL_MUGS = ("place {count} cups on the cup holder", "pick up {count} cups and place them on the holder",
+                "move {count} cups from the table to the mug tree",
+                "pick up {count} mugs and slide their handles onto the cup holder spokes")
+
 
 @register_task("place_cups")
 class PlaceCups(RLBenchEnv):
-    variation_count = 3
+    # RLBench's variation i places i + 1 mugs, one mug in its own words.
+    variations = Variations.product(ONE_MUG, count=(1,)) + Variations.product(SEVERAL_MUGS, count=(2, 3))
     base_rotation_bounds = (-np.pi / 2, np.pi / 2)
     task_bounds = ((-0.27, 0.22), (-0.26, 0.38))
     feasibility_joint_margin = 0.15  # rad: the carried mugs' poses are predicted at reset
@@ -86,17 +95,6 @@ class PlaceCups(RLBenchEnv):
         self.tree = build_mug_tree(self.scene)
         self.mugs = [build_mug(self.scene, f"mug{k}") for k in range(3)]
         self.hung_mug = build_mug(self.scene, f"mug{PRELOADED}")
-
-    @classmethod
-    def instructions(cls, variation):
-        if variation == 0:
-            return ["place 1 cup on the cup holder", "pick up one cup and put it on the mug tree",
-                    "move 1 mug from the table to the cup holder",
-                    "pick up one cup and slide its handle onto a spoke on the mug holder"]
-        n = variation + 1
-        return [f"place {n} cups on the cup holder", f"pick up {n} cups and place them on the holder",
-                f"move {n} cups from the table to the mug tree",
-                f"pick up {n} mugs and slide their handles onto the cup holder spokes"]
 
     def graspable(self):
         return self.mugs
@@ -120,8 +118,8 @@ class PlaceCups(RLBenchEnv):
         """World pose of a mug at rest hanging from spoke ``spoke``."""
         return self._tree_pose() * MUG_TREE.spoke_pose(spoke) * HANGING_IN_SPOKE
 
-    def init_episode(self, variation, rng):
-        self.count = variation + 1
+    def init_episode(self, values, rng):
+        self.count = values.count
         self.tree.set_pose(self._tree_pose())
         boundary = SpawnBoundary(*BOUNDARY)
         placed = [boundary.sample(rng, MUG_FOOTPRINT, min_distance=MIN_DISTANCE) for _ in self.mugs]

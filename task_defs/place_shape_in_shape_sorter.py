@@ -65,9 +65,12 @@ from polarnet_ms.sim.shapes import (
     placed,
 )
 from polarnet_ms.sim.spawn import BoundaryError, SpawnBoundary
+from polarnet_ms.sim.variations import Variations
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 OPTIONS = ("cube", "cylinder", "triangular prism", "star", "moon")
+TEMPLATES = ("put the {shape} in the shape sorter", "pick up the {shape} and put it in the sorter",
+             "place the {shape} into its slot in the shape sorter", "slot the {shape} into the shape sorter")
 SORTER_AT = np.array([0.0, -0.15])
 HOLES = {"star": (0.0, -0.149, np.pi / 2), "moon": (0.059, -0.202, np.deg2rad(130.0)),   # (x, y, yaw), task frame
          "triangular prism": (0.050, -0.095, 0.0), "cube": (-0.049, -0.101, 0.0), "cylinder": (-0.050, -0.198, 0.0)}
@@ -124,7 +127,7 @@ def sorter_gap(points) -> float:
 
 @register_task("place_shape_in_shape_sorter")
 class PlaceShapeInShapeSorter(RLBenchEnv):
-    variation_count = 5
+    variations = Variations.product(TEMPLATES, shape=OPTIONS)
     task_bounds = ((-0.2105, 0.2105), (-0.25, 0.27525))  # the sorter and the spawn boundary
     feasibility_joint_margin = 0.15  # rad: near its limits the arm strays off the straight drop and the shape tilts out
 
@@ -132,28 +135,23 @@ class PlaceShapeInShapeSorter(RLBenchEnv):
         self.sorter = build_shape_sorter(self.scene, "shape_sorter", [hole_footprint(n) for n in OPTIONS])
         self.shapes = [build_sorter_shape(self.scene, SORTER_SHAPES[name]) for name in OPTIONS]
 
-    @classmethod
-    def instructions(cls, variation):
-        shape = OPTIONS[variation]
-        return [f"put the {shape} in the shape sorter", f"pick up the {shape} and put it in the sorter",
-                f"place the {shape} into its slot in the shape sorter", f"slot the {shape} into the shape sorter"]
-
-    def init_episode(self, variation, rng):
+    def init_episode(self, values, rng):
+        self.shape = OPTIONS.index(values.shape)  # into OPTIONS and self.shapes
         self.sorter.set_pose(task_local(self.task_pose, (*SORTER_AT, 0.0)))
-        for (xy, yaw), name, actor in zip(self._spawn(rng, variation), OPTIONS, self.shapes):
+        for (xy, yaw), name, actor in zip(self._spawn(rng, self.shape), OPTIONS, self.shapes):
             actor.set_pose(task_local(self.task_pose, (xy[0], xy[1], SORTER_SHAPES[name].height / 2), yaw))
             actor.set_linear_velocity(np.zeros(3))
             actor.set_angular_velocity(np.zeros(3))
         inside = sensor_box(self.task_pose, SORTER_AT, (SUCCESS_EDGE, SUCCESS_EDGE), 0.0, SUCCESS_HEIGHT)
-        return DetectedIn(self.shapes[variation], inside)
+        return DetectedIn(self.shapes[self.shape], inside)
 
-    def _spawn(self, rng, variation: int) -> list:
+    def _spawn(self, rng, chosen: int) -> list:
         """[(xy, yaw)] of the five shapes (task frame, OPTIONS order) from a fresh boundary until
         all fit: the target first, re-sampled where the hand over its grasp (``grasp_plan``) would
         meet the sorter; then the others, each re-sampled where it would stand within the target's
         open fingers."""
-        order = [variation] + [k for k in range(len(OPTIONS)) if k != variation]
-        target = OPTIONS[variation]
+        order = [chosen] + [k for k in range(len(OPTIONS)) if k != chosen]
+        target = OPTIONS[chosen]
         hole_yaw = HOLES[target][2]
         for _ in range(SPAWN_TRIES):
             boundary = SpawnBoundary(centre=BOUNDARY_CENTRE, half_size=BOUNDARY_HALF)
@@ -163,11 +161,11 @@ class PlaceShapeInShapeSorter(RLBenchEnv):
                     spec = SORTER_SHAPES[OPTIONS[k]]
                     for _ in range(SPAWN_TRIES):
                         xy, yaw = boundary.sample(rng, np.abs(spec.footprint).max(axis=0), min_distance=MIN_DISTANCE)
-                        if k == variation:
+                        if k == chosen:
                             fingers, hand = hand_points(*grasp_plan(target, xy, yaw, hole_yaw)[:2])
                             clear = sorter_gap(np.vstack([fingers, hand])) >= HAND_CLEARANCE
                         else:
-                            fingers, _ = hand_points(*grasp_plan(target, *spots[variation], hole_yaw)[:2])
+                            fingers, _ = hand_points(*grasp_plan(target, *spots[chosen], hole_yaw)[:2])
                             clear = (np.linalg.norm(fingers - xy, axis=1) - spec.radius).min() >= HAND_CLEARANCE
                         if clear:
                             spots[k] = (xy, yaw)
@@ -184,8 +182,8 @@ class PlaceShapeInShapeSorter(RLBenchEnv):
         return list(self.shapes)
 
     def expert(self):
-        name = OPTIONS[self.variation]
-        spec, shape = SORTER_SHAPES[name], self.shapes[self.variation]
+        name = self.values.shape
+        spec, shape = SORTER_SHAPES[name], self.shapes[self.shape]
         pose = shape.pose.sp
         hole_x, hole_y, hole_yaw = HOLES[name]
         hole = task_local(self.task_pose, (hole_x, hole_y, 0.0), hole_yaw)

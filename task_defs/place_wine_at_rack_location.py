@@ -43,9 +43,13 @@ from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
 from polarnet_ms.sim.poses import about_x, grasping, pose_from_matrix, task_local, yaw_of
 from polarnet_ms.sim.shelves import BOTTLE, RACK, build_wine_bottle, build_wine_rack
+from polarnet_ms.sim.variations import Variations
 from polarnet_ms.sim.waypoints import Waypoint
 
-OPTIONS = ("middle", "left", "right")
+OPTIONS = ("middle", "left", "right")  # the rack's slots 0, 1, 2
+TEMPLATES = ("stack the wine bottle to the {slot} of the rack", "slide the bottle onto the {slot} part of the rack",
+             "put the wine on the {slot}", "leave the wine on the {slot} section of the shelf",
+             "grasp the bottle and put it away on the {slot}")
 BOTTLE_AT = (0.099, -0.284)                      # bottle bottom centre, task frame
 GRASP_Z, APPROACH, LIFT = 0.222, 0.07, 0.025     # neck grasp height; approach distance; lift
 SLOT_TCP_Z, SLOT_FRONT_Y, SLOT_IN_Y = 0.174, -0.08, 0.15
@@ -76,7 +80,7 @@ def side_grasp(task_pose: sapien.Pose) -> sapien.Pose:
 
 @register_task("place_wine_at_rack_location")
 class PlaceWineAtRackLocation(RLBenchEnv):
-    variation_count = 3
+    variations = Variations.product(TEMPLATES, slot=OPTIONS)
     base_rotation_bounds = (-np.pi / 4, np.pi / 4)
     task_bounds = ((RACK.x_range[0], RACK.x_range[1]), (BOTTLE_AT[1] - BOTTLE.body_radius, RACK.back_y + 0.01))
 
@@ -84,21 +88,13 @@ class PlaceWineAtRackLocation(RLBenchEnv):
         self.bottle = build_wine_bottle(self.scene)
         self.rack = build_wine_rack(self.scene)
 
-    @classmethod
-    def instructions(cls, variation):
-        option = OPTIONS[variation]
-        return [f"stack the wine bottle to the {option} of the rack",
-                f"slide the bottle onto the {option} part of the rack",
-                f"put the wine on the {option}",
-                f"leave the wine on the {option} section of the shelf",
-                f"grasp the bottle and put it away on the {option}"]
-
-    def init_episode(self, variation, rng):
+    def init_episode(self, values, rng):
+        self.slot = OPTIONS.index(values.slot)  # into RACK.slot_x
         self.rack.set_pose(self.task_pose)
         self.bottle.set_pose(task_local(self.task_pose, (*BOTTLE_AT, 0.0)))
         self.bottle.set_linear_velocity(np.zeros(3))
         self.bottle.set_angular_velocity(np.zeros(3))
-        slot = task_local(self.task_pose, (RACK.slot_x[variation], SENSOR_Y, RACK.slot_z)) * ALONG_TASK_Y
+        slot = task_local(self.task_pose, (RACK.slot_x[self.slot], SENSOR_Y, RACK.slot_z)) * ALONG_TASK_Y
         sensor = Volume(slot, radius=SENSOR_RADIUS, half_height=SENSOR_HALF_LENGTH)
         return ConditionSet([NothingGrasped(self.agent, self.graspable()), DetectedIn(self.bottle, sensor)])
 
@@ -115,7 +111,7 @@ class PlaceWineAtRackLocation(RLBenchEnv):
         yield Waypoint(sapien.Pose(neck, grasp.q), gripper=0.0, name="grasp_neck", anchor=bottle)
         yield Waypoint(sapien.Pose(neck + [0.0, 0.0, LIFT], grasp.q), ignore_collisions=True, name="lift",
                        anchor=bottle)
-        x_slot = RACK.slot_x[self.variation]
+        x_slot = RACK.slot_x[self.slot]
         yield Waypoint(task_local(self.task_pose, (x_slot, SLOT_FRONT_Y, SLOT_TCP_Z)) * INTO_SLOT, name="before_slot",
                        anchor=rack)
         yield Waypoint(task_local(self.task_pose, (x_slot, SLOT_IN_Y, self._slide_height())) * INTO_SLOT, gripper=1.0,

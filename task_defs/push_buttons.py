@@ -29,6 +29,7 @@ from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, JointMoved
 from polarnet_ms.sim.poses import about_z, task_local
 from polarnet_ms.sim.spawn import SpawnBoundary
+from polarnet_ms.sim.variations import Variations
 from polarnet_ms.sim.waypoints import FINGERTIP_BEYOND_TCP, TOP_DOWN, Waypoint
 
 BUTTON_COLORS = [c for c in COLORS if c[0] not in ("red", "lime")]
@@ -49,29 +50,33 @@ def layout_yaw(yaw: float, xy, centroid, first) -> float:
     return float(yaw + np.pi / 2 * np.round((reference - yaw) / (np.pi / 2)))
 
 
-def targets(variation: int) -> list[int]:
-    """Indices into BUTTON_COLORS of the buttons to push, in order."""
-    return list(PERMUTATIONS[variation // 3][: 1 + variation % 3])
+# RLBench's 50 variations: i pushes the first 1 + i % 3 colours of permutation i // 3, in order.
+SEQUENCES = [tuple(BUTTON_COLORS[k] for k in PERMUTATIONS[i // 3][: 1 + i % 3]) for i in range(50)]
+
+
+def _in_turn(verb: str):
+    """The template "<verb> the A button, then <verb> the B button, ..." over the sequence ``buttons``."""
+    return lambda values: ", then ".join(f"{verb} the {c} button" for c in values.buttons)
+
+
+def _by_base(values) -> str:
+    first, *rest = values.buttons
+    return f"push down the button with the {first} base" + "".join(f", then the {c} one" for c in rest)
+
+
+TEMPLATES = (_in_turn("push"), _in_turn("press"), _by_base)
 
 
 @register_task("push_buttons")
 class PushButtons(RLBenchEnv):
-    variation_count = 50
+    variations = Variations.listed(TEMPLATES, ["buttons"], [(sequence,) for sequence in SEQUENCES])
     task_bounds = ((-0.258, 0.258), (-0.339, 0.339))  # the button boundary
 
     def load_task(self):
         self.buttons = [build_button(self.scene, f"button_{k}") for k in range(N_BUTTONS)]
 
-    @classmethod
-    def instructions(cls, variation):
-        names = [BUTTON_COLORS[i][0] for i in targets(variation)]
-        push = f"push the {names[0]} button" + "".join(f", then push the {c} button" for c in names[1:])
-        press = f"press the {names[0]} button" + "".join(f", then press the {c} button" for c in names[1:])
-        base = f"push down the button with the {names[0]} base" + "".join(f", then the {c} one" for c in names[1:])
-        return [push, press, base]
-
-    def init_episode(self, variation, rng):
-        chosen = targets(variation)
+    def init_episode(self, values, rng):
+        chosen = [BUTTON_COLORS.index(c) for c in values.buttons]  # indices into BUTTON_COLORS, in order
         spare = [i for i in range(len(BUTTON_COLORS)) if i not in chosen]
         colours = chosen + list(rng.choice(spare, size=N_BUTTONS - len(chosen), replace=False))
         boundary = SpawnBoundary(centre=(0.0, 0.0), half_size=(0.258, 0.339))

@@ -55,9 +55,12 @@ from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped,
 from polarnet_ms.sim.poses import pose_in_hand, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.shelves import CUPBOARD, GROCERIES, build_cupboard, build_grocery
 from polarnet_ms.sim.spawn import BoundaryError, SpawnBoundary
+from polarnet_ms.sim.variations import Variations
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 GROCERY_NAMES = tuple(GROCERIES)
+TEMPLATES = ("put the {item} in the cupboard", "pick up the {item} and place it in the cupboard",
+             "move the {item} to the bottom shelf", "put away the {item} in the cupboard")
 SPAWN_CENTRE, SPAWN_HALF = (-0.145, 0.0), (0.115, 0.36)
 MIN_DISTANCE = 0.1
 SPAWN_TRIES = 20                   # fresh boundaries before giving up (RLBench retries the episode)
@@ -101,7 +104,7 @@ def hand_line_yaw(item_yaw: float, shape) -> float:
 
 @register_task("put_groceries_in_cupboard")
 class PutGroceriesInCupboard(RLBenchEnv):
-    variation_count = 9
+    variations = Variations.product(TEMPLATES, item=GROCERY_NAMES)
     base_rotation_bounds = (-1.0, 1.0)
     feasibility_joint_margin = 0.15  # rad: the straight grasp descent starts where a planned path left the arm
     task_bounds = ((SPAWN_CENTRE[0] - SPAWN_HALF[0], CUPBOARD.back_x), (-SPAWN_HALF[1], SPAWN_HALF[1]))
@@ -110,15 +113,10 @@ class PutGroceriesInCupboard(RLBenchEnv):
         self.items = [build_grocery(self.scene, name) for name in GROCERY_NAMES]
         self.cupboard = build_cupboard(self.scene)
 
-    @classmethod
-    def instructions(cls, variation):
-        item = GROCERY_NAMES[variation]
-        return [f"put the {item} in the cupboard", f"pick up the {item} and place it in the cupboard",
-                f"move the {item} to the bottom shelf", f"put away the {item} in the cupboard"]
-
-    def init_episode(self, variation, rng):
+    def init_episode(self, values, rng):
+        self.target = GROCERY_NAMES.index(values.item)  # into GROCERY_NAMES and self.items
         self.cupboard.set_pose(self.task_pose)
-        for xy, yaw, item in zip(*self._spawn(rng, variation), self.items):
+        for xy, yaw, item in zip(*self._spawn(rng, self.target), self.items):
             item.set_pose(task_local(self.task_pose, (xy[0], xy[1], 0.0), yaw))
             item.set_linear_velocity(np.zeros(3))
             item.set_angular_velocity(np.zeros(3))
@@ -127,21 +125,21 @@ class PutGroceriesInCupboard(RLBenchEnv):
         sensor = sensor_box(self.task_pose, inside, (c.depth - c.board, 2 * (c.half_width - c.board)), c.shelf_z,
                             SENSOR_HEIGHT)
         return ConditionSet([NothingGrasped(self.agent, self.graspable()),
-                             DetectedIn(self.items[variation], sensor)])
+                             DetectedIn(self.items[self.target], sensor)])
 
-    def _spawn(self, rng, variation: int):
+    def _spawn(self, rng, chosen: int):
         """(centres (9, 2), yaws (9,)) in the task frame, from a fresh boundary until all nine fit.
         The target is placed first; a taller item may not stand where the hand's body will come
         down over the target (fingers across its y)."""
-        order = [variation] + [k for k in range(len(GROCERY_NAMES)) if k != variation]
-        target = GROCERIES[GROCERY_NAMES[variation]]
+        order = [chosen] + [k for k in range(len(GROCERY_NAMES)) if k != chosen]
+        target = GROCERIES[GROCERY_NAMES[chosen]]
         for _ in range(SPAWN_TRIES):
             boundary = SpawnBoundary(centre=SPAWN_CENTRE, half_size=SPAWN_HALF)
             spots = {}
             try:
                 for k in order:
                     spots[k] = self._sample_clear(boundary, rng, GROCERIES[GROCERY_NAMES[k]],
-                                                  None if k == variation else (spots[variation], target))
+                                                  None if k == chosen else (spots[chosen], target))
             except BoundaryError:
                 continue
             return [spots[k][0] for k in range(len(order))], [spots[k][1] for k in range(len(order))]
@@ -165,7 +163,7 @@ class PutGroceriesInCupboard(RLBenchEnv):
         return list(self.items)
 
     def expert(self):
-        item, shape = self.items[self.variation], GROCERIES[GROCERY_NAMES[self.variation]]
+        item, shape = self.items[self.target], GROCERIES[self.values.item]
         name = item.name
         bottom = item.pose.sp.p
         task_yaw = yaw_of(self.task_pose)

@@ -31,6 +31,7 @@ from polarnet_ms.sim.builders import build_chest_of_drawers
 from polarnet_ms.sim.conditions import DetectedIn, Volume
 from polarnet_ms.sim.kitchen import build_box_item
 from polarnet_ms.sim.poses import yaw_pose
+from polarnet_ms.sim.variations import Variations
 from polarnet_ms.sim.waypoints import HORIZONTAL_GRASP, TOP_DOWN, Waypoint
 from task_defs.open_drawer import OPTIONS
 
@@ -47,10 +48,13 @@ SUCCESS_HALF = (0.15, 0.15, 0.0375)
 PULL, BACK_OFF = 0.199, 0.312                     # m in front of the closed handle
 DROP_BEHIND_FRONT, DROP_ABOVE_HANDLE = 0.059, 0.038
 
+TEMPLATES = ("put the item in the {drawer} drawer", "put the block away in the {drawer} drawer",
+             "open the {drawer} drawer and place the block inside of it", "leave the block in the {drawer} drawer")
+
 
 @register_task("put_item_in_drawer")
 class PutItemInDrawer(RLBenchEnv):
-    variation_count = 3
+    variations = Variations.product(TEMPLATES, drawer=OPTIONS)
     base_rotation_bounds = (-np.pi / 8, np.pi / 8)
     task_bounds = ((-0.165, 0.215), (-0.365, 0.25))  # the chest plus the pulled-out drawer
 
@@ -58,21 +62,15 @@ class PutItemInDrawer(RLBenchEnv):
         self.chest = build_chest_of_drawers(self.scene)
         self.item = build_box_item(self.scene, "item", ITEM_SIZE, (0.85, 0.85, 1.0), mass=0.064)
 
-    @classmethod
-    def instructions(cls, variation):
-        option = OPTIONS[variation]
-        return [f"put the item in the {option} drawer",
-                f"put the block away in the {option} drawer",
-                f"open the {option} drawer and place the block inside of it",
-                f"leave the block in the {option} drawer"]
-
-    def init_episode(self, variation, rng):
+    def init_episode(self, values, rng):
+        self.drawer = OPTIONS.index(values.drawer)  # the drawer's joint
         self.chest.articulation.set_root_pose(self.task_pose * CHEST_AT)
         self.chest.articulation.set_qpos(np.zeros(3))
         self.item.set_pose(self.task_pose * sapien.Pose(p=ITEM_AT))
         self.item.set_linear_velocity(np.zeros(3))
         self.item.set_angular_velocity(np.zeros(3))
-        return DetectedIn(self.item, Volume(SUCCESS_LOCAL, half_size=SUCCESS_HALF, link=self.chest.drawers[variation]))
+        drawer = self.chest.drawers[self.drawer]
+        return DetectedIn(self.item, Volume(SUCCESS_LOCAL, half_size=SUCCESS_HALF, link=drawer))
 
     def graspable(self):
         return [self.item]
@@ -82,10 +80,10 @@ class PutItemInDrawer(RLBenchEnv):
         out_y, up = task.to_transformation_matrix()[:3, 1], np.array([0.0, 0.0, 1.0])
         down = (task * DOWN_ALONG_X).q
         high = sapien.Pose((task * sapien.Pose(p=HIGH)).p, down)
-        handle = self.chest.handle_pose(self.variation).p
+        handle = self.chest.handle_pose(self.drawer).p
         horizontal = (task * HORIZONTAL_GRASP).q
         # The drawer's front panel when pulled out to PULL (drawer link origin + PULL along +y).
-        front = self.chest.drawers[self.variation].pose.sp.p + PULL * out_y
+        front = self.chest.drawers[self.drawer].pose.sp.p + PULL * out_y
         chest, item_name = self.chest.articulation.name, self.item.name
         yield Waypoint(high, name="high", anchor=chest)
         yield Waypoint(sapien.Pose(handle + 0.087 * out_y, horizontal), name="pre_handle", anchor=chest)

@@ -59,9 +59,12 @@ from polarnet_ms.sim.lamp_and_safe import (
 )
 from polarnet_ms.sim.poses import about_z, task_local, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary
+from polarnet_ms.sim.variations import Variations
 from polarnet_ms.sim.waypoints import Waypoint
 
-OPTIONS = ("bottom", "middle", "top")
+OPTIONS = ("bottom", "middle", "top")  # the safe's shelves 0, 1, 2
+TEMPLATES = ("put the money away in the safe on the {shelf} shelf", "leave the money on the {shelf} shelf on the safe",
+             "place the stack of bank notes on the {shelf} shelf of the safe")
 SAFE_XY, SAFE_YAW = (-0.048, -0.25), np.deg2rad(-70.0)
 TOP_BOUNDARY_HALF = (0.1115, 0.1415)            # on the safe's top, in the safe's frame
 DETECTOR_HALF = (0.10, 0.10, 0.005)
@@ -88,7 +91,7 @@ def _footprint(corners_xy, xy, yaw) -> tuple[tuple[float, float], tuple[float, f
 
 @register_task("put_money_in_safe")
 class PutMoneyInSafe(RLBenchEnv):
-    variation_count = 3
+    variations = Variations.product(TEMPLATES, shelf=OPTIONS)
     feasibility_joint_margin = 0.15  # rad: the carried notes' poses are predicted at reset (demos 92.6 -> 95 %)
     base_rotation_bounds = (0.0, np.pi / 2)
     # The safe's footprint with the open door (the door spans local y 0.155..0.465 in front of it).
@@ -100,14 +103,8 @@ class PutMoneyInSafe(RLBenchEnv):
         self.money = build_gripped_bar(self.scene, "dollar_stack", MONEY_SIZE, MONEY_RGB, MONEY_MASS, MONEY_FRICTION,
                                        MONEY_SOLVER_ITERATIONS)
 
-    @classmethod
-    def instructions(cls, variation):
-        option = OPTIONS[variation]
-        return [f"put the money away in the safe on the {option} shelf",
-                f"leave the money on the {option} shelf on the safe",
-                f"place the stack of bank notes on the {option} shelf of the safe"]
-
-    def init_episode(self, variation, rng):
+    def init_episode(self, values, rng):
+        self.shelf = OPTIONS.index(values.shelf)  # into SAFE.shelf_tops
         safe = task_local(self.task_pose, (*SAFE_XY, 0.0), SAFE_YAW)
         self.safe.set_pose(safe)
         xy, yaw = SpawnBoundary(centre=(0.0, 0.0), half_size=TOP_BOUNDARY_HALF).sample(
@@ -115,7 +112,7 @@ class PutMoneyInSafe(RLBenchEnv):
         self.money.set_pose(safe * yaw_pose([xy[0], xy[1], SAFE.height + MONEY_SIZE[2] / 2], yaw))
         self.money.set_linear_velocity(np.zeros(3))
         self.money.set_angular_velocity(np.zeros(3))
-        detector = Volume(safe * sapien.Pose(p=[SAFE.interior_centre_x, 0.0, SAFE.shelf_tops[variation]
+        detector = Volume(safe * sapien.Pose(p=[SAFE.interior_centre_x, 0.0, SAFE.shelf_tops[self.shelf]
                                                 + DETECTOR_HALF[2]]), half_size=DETECTOR_HALF)
         return ConditionSet([NothingGrasped(self.agent, self.graspable()), DetectedIn(self.money, detector)])
 
@@ -137,7 +134,7 @@ class PutMoneyInSafe(RLBenchEnv):
         heading = about_z(skew).to_transformation_matrix()[:3, :3] @ inward
         half_depth = MONEY_SIZE[0] / 2 * np.cos(skew) + MONEY_SIZE[1] / 2 * abs(np.sin(skew))   # along the safe's x
         centre = safe * sapien.Pose(p=[SAFE.front_x + DROP_INSIDE + half_depth, HAND_CLEARING * np.sin(skew),
-                                       SAFE.shelf_tops[self.variation] + MONEY_SIZE[2] / 2 + DROP_GAP])
+                                       SAFE.shelf_tops[self.shelf] + MONEY_SIZE[2] / 2 + DROP_GAP])
         return heading, centre.p, (DROP_INSIDE + 2 * half_depth + OUTSIDE) / np.cos(skew)
 
     def expert(self):

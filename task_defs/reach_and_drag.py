@@ -53,6 +53,7 @@ from polarnet_ms.sim.builders import set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import DetectedIn, sensor_box
 from polarnet_ms.sim.poses import about_y, grasping, pose_from_matrix, pose_in_hand, task_local
+from polarnet_ms.sim.variations import Variations
 from polarnet_ms.sim.waypoints import Waypoint
 
 CUBE_EDGE, CUBE_MASS, CUBE_RGB = 0.08, 0.512, (0.85, 0.85, 1.0)
@@ -85,10 +86,16 @@ def hand_rotation_between(local, world) -> np.ndarray:
     frame = lambda a, b: np.column_stack([a, b, np.cross(a, b)])  # noqa: E731
     return frame(*world) @ frame(*local).T
 
+TEMPLATES = ("use the stick to drag the cube onto the {colour} target",
+             "pick up the stick and use it to push or pull the cube onto the {colour} target",
+             "drag the block towards the {colour} square on the table top",
+             "grasping the stick by one end, pick it up and use the its other end to move the block onto the "
+             "{colour} target")
+
 
 @register_task("reach_and_drag")
 class ReachAndDrag(RLBenchEnv):
-    variation_count = 20
+    variations = Variations.product(TEMPLATES, colour=COLORS)
     keeps_table_points = True
     task_bounds = ((-0.21, 0.32), (-0.45, 0.19))  # the four squares
     feasibility_joint_margin = 0.15  # rad: the carried poses are predicted before the grasp
@@ -101,21 +108,13 @@ class ReachAndDrag(RLBenchEnv):
         self.squares = [build_square(self.scene, name, (SQUARE_EDGE, SQUARE_EDGE), COLORS[0][1])
                         for name in ("target0", "distractor1", "distractor2", "distractor3")]
 
-    @classmethod
-    def instructions(cls, variation):
-        colour = COLORS[variation][0]
-        return [f"use the stick to drag the cube onto the {colour} target",
-                f"pick up the stick and use it to push or pull the cube onto the {colour} target",
-                f"drag the block towards the {colour} square on the table top",
-                f"grasping the stick by one end, pick it up and use the its other end to move the block onto the "
-                f"{colour} target"]
-
-    def init_episode(self, variation, rng):
+    def init_episode(self, values, rng):
         self.cube.set_pose(task_local(self.task_pose, (*CUBE_XY, CUBE_EDGE / 2), CUBE_YAW))
         # Stick local x runs along its length; yaw to the heading, then pitch the +x end down.
         tilt = about_y(STICK_TILT)
         self.stick.set_pose(task_local(self.task_pose, STICK_CENTRE, STICK_HEADING) * tilt)
-        colours = [variation] + [(variation + k) % len(COLORS) for k in DISTRACTOR_OFFSETS]
+        target = COLORS.index(values.colour)
+        colours = [target] + [(target + k) % len(COLORS) for k in DISTRACTOR_OFFSETS]
         for square, xy, colour in zip(self.squares, SQUARES, colours):
             square.set_pose(task_local(self.task_pose, (*xy, 0.0)))
             set_color(square, COLORS[colour][1])

@@ -35,6 +35,7 @@ from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.blocks import build_cube, build_square
 from polarnet_ms.sim.conditions import DetectedIn, sensor_box
 from polarnet_ms.sim.poses import task_local
+from polarnet_ms.sim.variations import Variations
 from polarnet_ms.sim.waypoints import FINGERTIP_BEYOND_TCP, TOP_DOWN, Waypoint
 
 BLOCK_EDGE, BLOCK_MASS, BLOCK_XY = 0.05625, 0.356, (0.025, -0.025)
@@ -62,10 +63,15 @@ def push_yaw(path, end: int) -> float:
     (x0, y0), (x1, y1) = path[end - 1], path[end]
     return float(np.arctan2(y1 - y0, x1 - x0))
 
+TEMPLATES = ("slide the block to {colour} target", "slide the block onto the {colour} square",
+             "push the block until it is sitting on top of the {colour} target",
+             "slide the block towards the {colour} plane",
+             "cover the {colour} target with the block by pushing the block in its direction")
+
 
 @register_task("slide_block_to_color_target")
 class SlideBlockToColorTarget(RLBenchEnv):
-    variation_count = 4
+    variations = Variations.product(TEMPLATES, colour=[name for name, _, _ in TARGETS])
     keeps_table_points = True
     task_bounds = ((-0.27, 0.28), (-0.35, 0.20))  # the four squares and the yellow path
     feasibility_joint_margin = 0.15  # rad: a push that starts with the wrist at its limit has no straight path
@@ -75,20 +81,12 @@ class SlideBlockToColorTarget(RLBenchEnv):
         self.squares = [build_square(self.scene, f"target{i + 1}", (TARGET_EDGE, TARGET_EDGE), rgb)
                         for i, (_, rgb, _) in enumerate(TARGETS)]
 
-    @classmethod
-    def instructions(cls, variation):
-        colour = TARGETS[variation][0]
-        return [f"slide the block to {colour} target",
-                f"slide the block onto the {colour} square",
-                f"push the block until it is sitting on top of the {colour} target",
-                f"slide the block towards the {colour} plane",
-                f"cover the {colour} target with the block by pushing the block in its direction"]
-
-    def init_episode(self, variation, rng):
+    def init_episode(self, values, rng):
+        self.target = [name for name, _, _ in TARGETS].index(values.colour)  # into TARGETS, PATHS, self.squares
         self.block.set_pose(task_local(self.task_pose, (*BLOCK_XY, BLOCK_EDGE / 2)))
         for square, (_, _, xy) in zip(self.squares, TARGETS):
             square.set_pose(task_local(self.task_pose, (*xy, 0.0)))
-        target_xy = TARGETS[variation][2]
+        target_xy = TARGETS[self.target][2]
         return DetectedIn(self.block, sensor_box(self.task_pose, target_xy, (TARGET_EDGE, TARGET_EDGE),
                                                  0.0, SENSOR_HEIGHT))
 
@@ -98,13 +96,13 @@ class SlideBlockToColorTarget(RLBenchEnv):
         return task_local(self.task_pose, (*xy, tip_z + FINGERTIP_BEYOND_TCP), push_direction) * TOP_DOWN
 
     def expert(self):
-        path, pushes = PATHS[self.variation], PUSH_ENDS[self.variation]
+        path, pushes = PATHS[self.target], PUSH_ENDS[self.target]
         # Finger spread: a push's own direction at its start and end; a back-off keeps the last one.
         directions = []
         for k in range(len(path)):
             end = k if k in pushes else k + 1 if k + 1 in pushes else None
             directions.append(push_yaw(path, end) if end is not None else directions[-1])
-        target = self.squares[self.variation].name  # the path is fixed in the layout, as the target square
+        target = self.squares[self.target].name  # the path is fixed in the layout, as the target square
         for k, xy in enumerate(path):
             last = k == len(path) - 1
             pose = self._hand(xy, FINAL_PUSH_Z if last else PUSH_Z, directions[k])

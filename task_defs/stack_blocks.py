@@ -45,6 +45,7 @@ from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, DetectedSeveral, NothingGrasped, sensor_box
 from polarnet_ms.sim.poses import nearest_equivalent, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.spawn import BoundaryError, SpawnBoundary
+from polarnet_ms.sim.variations import Variations
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 BLOCK_EDGE, BLOCK_MASS = 0.05, 0.125
@@ -60,9 +61,11 @@ RELEASE_Z, LEVEL_STEP, DROP = 0.155, 0.06, 0.05  # RLBench: platform_z + 0.08 + 
 BACK_UP = 0.10                        # the hand backs up this much higher than it came (RLBench: 0)
 
 
-def target_spec(variation: int) -> tuple[int, int]:
-    """(colour index, block count)."""
-    return variation // 3, 2 + variation % 3
+TEMPLATES = ("stack {count} {colour} blocks", "place {count} of the {colour} cubes on top of each other",
+             "pick up and set down {count} {colour} blocks on top of each other",
+             "build a tall tower out of {count} {colour} cubes",
+             "arrange {count} {colour} blocks in a vertical stack on the table top",
+             "set {count} {colour} cubes on top of each other")
 
 
 def grasp_yaw(block_yaw: float, towards_platform: float) -> float:
@@ -77,7 +80,7 @@ def grasp_yaw(block_yaw: float, towards_platform: float) -> float:
 
 @register_task("stack_blocks")
 class StackBlocks(RLBenchEnv):
-    variation_count = 60
+    variations = Variations.product(TEMPLATES, colour=COLORS, count=(2, 3, 4))  # index 3 c + k: COLORS[c], 2 + k
     keeps_table_points = True
     task_bounds = ((-0.30, 0.30), (-0.405, 0.405))  # the four spawn planes
 
@@ -87,17 +90,6 @@ class StackBlocks(RLBenchEnv):
         self.distractors = [build_cube(self.scene, f"stack_blocks_distractor{k}", BLOCK_EDGE, COLORS[0][1],
                                        BLOCK_MASS) for k in range(N_DISTRACTORS)]
         self.platform = build_box(self.scene, "stack_blocks_target_plane", PLATFORM_SIZE, PLATFORM_RGB, body="static")
-
-    @classmethod
-    def instructions(cls, variation):
-        colour, count = target_spec(variation)
-        name = COLORS[colour][0]
-        return [f"stack {count} {name} blocks",
-                f"place {count} of the {name} cubes on top of each other",
-                f"pick up and set down {count} {name} blocks on top of each other",
-                f"build a tall tower out of {count} {name} cubes",
-                f"arrange {count} {name} blocks in a vertical stack on the table top",
-                f"set {count} {name} cubes on top of each other"]
 
     def graspable(self):
         return self.targets + self.distractors
@@ -112,14 +104,14 @@ class StackBlocks(RLBenchEnv):
                 continue
         raise BoundaryError("no free spot on any stack_blocks plane")
 
-    def init_episode(self, variation, rng):
-        colour, self.count = target_spec(variation)
-        others = [i for i in range(len(COLORS)) if i != colour]
+    def init_episode(self, values, rng):
+        colour, self.count = values.colour, values.count
+        others = [i for i, c in enumerate(COLORS) if c != colour]  # the distractors' colour: any other
         distractor_colour = int(rng.choice(others))
         self.platform.set_pose(task_local(self.task_pose, (0.0, 0.0, PLATFORM_SIZE[2] / 2)))
         planes = [SpawnBoundary(centre=c, half_size=h) for c, h in PLANES]
         for block, rgb in zip(self.targets + self.distractors,
-                              [COLORS[colour][1]] * N_TARGETS + [COLORS[distractor_colour][1]] * N_DISTRACTORS):
+                              [colour.rgb] * N_TARGETS + [COLORS[distractor_colour].rgb] * N_DISTRACTORS):
             xy, yaw = self._sample_on_planes(planes, rng)
             block.set_pose(task_local(self.task_pose, (xy[0], xy[1], BLOCK_EDGE / 2), yaw))
             set_color(block, rgb)

@@ -48,6 +48,7 @@ from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped,
 from polarnet_ms.sim.cups import CUP, build_cup
 from polarnet_ms.sim.poses import grasping, hand_and_object, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary
+from polarnet_ms.sim.variations import Variations
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
 BOUNDARY = ((0.0, 0.0), (0.20, 0.30))    # (centre, half size), task frame
@@ -69,32 +70,28 @@ def segment_distance(point, a, b) -> float:
     t = np.clip(ap @ ab / (ab @ ab), 0.0, 1.0)
     return float(np.linalg.norm(ap - t * ab))
 
+TEMPLATES = ("stack the other cups on top of the {colour} cup", "place two of the cups onto the odd cup out",
+             "put the remaining two cups on top of the {colour} cup",
+             "pick up and set the cups down into the {colour} cup",
+             "create a stack of cups with the {colour} cup as its base",
+             "keeping the {colour} cup on the table, stack the other two onto it")
+
 
 @register_task("stack_cups")
 class StackCups(RLBenchEnv):
-    variation_count = 20
+    variations = Variations.product(TEMPLATES, colour=COLORS)
     task_bounds = ((-0.20, 0.20), (-0.30, 0.30))
 
     def load_task(self):
         # RLBench's names: cup2 is the base; cup1 then cup3 go into it.
         self.cups = {name: build_cup(self.scene, name, COLORS[0][1]) for name in ("cup1", "cup2", "cup3")}
 
-    @classmethod
-    def instructions(cls, variation):
-        colour = COLORS[variation][0]
-        return [f"stack the other cups on top of the {colour} cup",
-                "place two of the cups onto the odd cup out",
-                f"put the remaining two cups on top of the {colour} cup",
-                f"pick up and set the cups down into the {colour} cup",
-                f"create a stack of cups with the {colour} cup as its base",
-                f"keeping the {colour} cup on the table, stack the other two onto it"]
-
     def graspable(self):
         return [self.cups["cup1"], self.cups["cup2"], self.cups["cup3"]]  # holding any cup blocks success
 
-    def init_episode(self, variation, rng):
-        others = [k for k in range(len(COLORS)) if k != variation]
-        set_color(self.cups["cup2"], COLORS[variation][1])
+    def init_episode(self, values, rng):
+        others = [k for k, c in enumerate(COLORS) if c != values.colour]
+        set_color(self.cups["cup2"], values.colour.rgb)
         for name in ("cup1", "cup3"):
             set_color(self.cups[name], COLORS[int(rng.choice(others))][1])
         boundary = SpawnBoundary(*BOUNDARY)

@@ -52,6 +52,7 @@ from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.builders import add_box, build_box, half_extents
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, sensor_box
 from polarnet_ms.sim.poses import about_x, pose_from_matrix, pose_in_hand, task_local
+from polarnet_ms.sim.variations import Variations
 from polarnet_ms.sim.waypoints import Waypoint
 
 DIRT_EDGE, DIRT_MASS, DIRT_RGB, DIRT_DROP_Z = 0.01, 0.002, (0.46, 0.31, 0.31), 0.025
@@ -147,10 +148,13 @@ def build_dustpan(scene, pan: Dustpan, rgb):
     builder.initial_pose = sapien.Pose()
     return builder.build_static(name=f"dustpan_{pan.name}")
 
+TEMPLATES = ("sweep dirt to the {size} dustpan", "sweep the dirt up into the {size} dustpan",
+             "use the broom to brush the dirt into the {size} dustpan", "clean up the dirt with the {size} pan")
+
 
 @register_task("sweep_to_dustpan_of_size")
 class SweepToDustpanOfSize(RLBenchEnv):
-    variation_count = 2
+    variations = Variations.product(TEMPLATES, size=[pan.name for pan in DUSTPANS])
     task_bounds = ((-0.305, 0.135), (-0.41, 0.426))  # the broom's head at rest, the dustpans, the holder
 
     def load_task(self):
@@ -160,22 +164,15 @@ class SweepToDustpanOfSize(RLBenchEnv):
         self.broom = build_broom(self.scene)
         self.dustpans = [build_dustpan(self.scene, pan, rgb) for pan, rgb in zip(DUSTPANS, PAN_RGB)]
 
-    @classmethod
-    def instructions(cls, variation):
-        size = DUSTPANS[variation].name
-        return [f"sweep dirt to the {size} dustpan",
-                f"sweep the dirt up into the {size} dustpan",
-                f"use the broom to brush the dirt into the {size} dustpan",
-                f"clean up the dirt with the {size} pan"]
-
-    def init_episode(self, variation, rng):
+    def init_episode(self, values, rng):
+        self.pan = [pan.name for pan in DUSTPANS].index(values.size)  # into DUSTPANS, SWEEPS, self.dustpans
         for dirt, xy in zip(self.dirt, DIRT_XY):
             dirt.set_pose(task_local(self.task_pose, (*xy, DIRT_DROP_Z)))
         self.holder.set_pose(task_local(self.task_pose, (*HOLDER_XY, HOLDER_SIZE[2] / 2)))
         self.broom.set_pose(task_local(self.task_pose, BROOM_AT_REST))
         for actor, pan in zip(self.dustpans, DUSTPANS):
             actor.set_pose(task_local(self.task_pose, (*pan.centre, 0.0), pan.yaw))
-        pan = DUSTPANS[variation]
+        pan = DUSTPANS[self.pan]
         sensor = sensor_box(self.task_pose, pan.sensor_xy, pan.sensor_size, 0.0, pan.sensor_height)
         return ConditionSet([DetectedIn(dirt, sensor) for dirt in self.dirt])
 
@@ -207,10 +204,10 @@ class SweepToDustpanOfSize(RLBenchEnv):
         grasp = self._hand_pose((broom * sapien.Pose(p=[0.0, 0.0, HEAD_SIZE[2]]
                                                      + HANDLE_AXIS * (GRASP_Z - HEAD_SIZE[2]) / HANDLE_AXIS[2])).p)
         back = self.task_pose.to_transformation_matrix()[:3, 1] * PRE_GRASP_BACK
-        broom_name, pan = self.broom.name, self.dustpans[self.variation].name
+        broom_name, pan = self.broom.name, self.dustpans[self.pan].name
         yield Waypoint(sapien.Pose(p=grasp.p - back, q=grasp.q), name="before_handle", anchor=broom_name)
         yield Waypoint(grasp, gripper=0.0, name="grasp_handle", anchor=broom_name)
-        for k, ((x, y, up), name) in enumerate(zip(SWEEPS[self.variation], SWEEP_NAMES[self.variation])):
+        for k, ((x, y, up), name) in enumerate(zip(SWEEPS[self.pan], SWEEP_NAMES[self.pan])):
             head = (x, y - HEAD_BEHIND, HEAD_CLEARANCE + up)
             yield Waypoint(self._hand_for_head(head, grasp), ignore_collisions=True, linear=k > 0, name=name,
                            anchor=pan)

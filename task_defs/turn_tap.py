@@ -31,9 +31,11 @@ from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import JointMoved
 from polarnet_ms.sim.kitchen import Tap, build_tap
 from polarnet_ms.sim.poses import about_z
+from polarnet_ms.sim.variations import Variations
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 
-OPTIONS = ("left", "right")
+OPTIONS = ("left", "right")  # the tap's handles (joints) 0, 1
+TEMPLATES = ("turn {side} tap", "rotate the {side} tap", "grasp the {side} tap and turn it")
 TURN = (np.deg2rad(105), -np.deg2rad(105))   # hand rotation about the tap's z per side (rad)
 # The hand's yaw in the tap frame at the grasp: TOP_DOWN's tool x is the frame's -x, i.e. the hand's
 # x axis points toward the spout and the fingers close along the tap's y, across the lever's bar.
@@ -42,24 +44,20 @@ GRASP_YAW = 0.0
 
 @register_task("turn_tap")
 class TurnTap(RLBenchEnv):
-    variation_count = 2
+    variations = Variations.product(TEMPLATES, side=OPTIONS)
     task_bounds = ((-0.125, 0.05), (-0.165, 0.165))  # the tap and the levers' sweep
 
     def load_task(self):
         self.tap = build_tap(self.scene)
 
-    @classmethod
-    def instructions(cls, variation):
-        option = OPTIONS[variation]
-        return [f"turn {option} tap", f"rotate the {option} tap", f"grasp the {option} tap and turn it"]
-
-    def init_episode(self, variation, rng):
+    def init_episode(self, values, rng):
+        self.side = OPTIONS.index(values.side)  # the handle's joint
         self.tap.articulation.set_root_pose(self.task_pose)
         self.tap.articulation.set_qpos(np.zeros(2))
-        return JointMoved(self.tap.articulation, variation, 1.57)
+        return JointMoved(self.tap.articulation, self.side, 1.57)
 
     def expert(self):
-        side, turn = self.variation, TURN[self.variation]
+        side, turn = self.side, TURN[self.side]
         tap = self.tap.articulation.pose.sp
         axis = [0.0, Tap.SIDE_Y[side], Tap.grasp_height]             # on the lever's joint axis, tap frame
         grasp = about_z(GRASP_YAW, axis) * TOP_DOWN

@@ -6,8 +6,10 @@ workspace box, as RLBench's ``_place_task`` does.
 
 Episode: ``reset(seed=s, options={"variation": v})``. All randomness comes from
 ``numpy.random.default_rng(s)``; with no variation given, it is drawn from that generator
-(PerAct's "all variations"). Physics steps with no rendering; :meth:`capture` renders the cameras
-(at keysteps only).
+(PerAct's "all variations"). A task declares its variations as data (``variations``, a
+:class:`~polarnet_ms.sim.variations.Variations`): the index decodes to named values
+(``self.values``) that its hooks read. Physics steps with no rendering; :meth:`capture` renders
+the cameras (at keysteps only).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from .builders import build_box
 from .conditions import Condition
 from .poses import about_y, wxyz, xyzw, yaw_pose
 from .render import render_backend_name
+from .variations import Values, VariationError, Variations
 from .waypoints import Waypoint
 
 # RLBench's Panda model frame is link0's bounding-box centre at (-0.309, 0, 0.82); link0's URDF
@@ -90,10 +93,6 @@ def register_task(task_name: str, version: int = 1):
     return wrap
 
 
-class VariationError(ValueError):
-    """A variation index outside ``range(variation_count)``."""
-
-
 class RLBenchEnv(BaseEnv):
     """Base of every task. Subclasses set the class attributes and implement the hooks below."""
 
@@ -101,7 +100,9 @@ class RLBenchEnv(BaseEnv):
     SUPPORTED_REWARD_MODES = ["sparse", "none"]
     task_name: str = ""  # both set by @register_task
     env_id: str = ""
-    variation_count: int = 1
+    # The variations, in RLBench's index order: each index's named values and instruction templates.
+    variations: Variations | None = None
+    variation_count: int = 1  # len(variations), set for every subclass that has them
     base_rotation_bounds: tuple[float, float] = (-np.pi, np.pi)
     # The task's footprint in its own frame, ((xmin, xmax), (ymin, ymax)) metres, used for placement.
     task_bounds: tuple[tuple[float, float], tuple[float, float]] = ((-0.1, 0.1), (-0.1, 0.1))
@@ -116,17 +117,23 @@ class RLBenchEnv(BaseEnv):
     # each dataset (trajectory.json) and checkpoint.
     keeps_table_points: bool = False
 
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if cls.variations is not None:
+            cls.variation_count = len(cls.variations)
+
+    @classmethod
+    def instructions(cls, variation: int) -> list[str]:
+        """Every description template of the variation filled with its values, verbatim (RLBench order)."""
+        return cls.variations.instructions(variation)
+
     # ----- hooks for tasks -------------------------------------------------------------------
     def load_task(self) -> None:
         """Build the task's objects (called once per scene build)."""
 
-    @classmethod
-    def instructions(cls, variation: int) -> list[str]:
-        """Every description template of the variation, verbatim (RLBench order)."""
-        raise NotImplementedError
-
-    def init_episode(self, variation: int, rng: np.random.Generator) -> Condition:
-        """Place objects relative to ``self.task_pose``, set colours; return the success condition."""
+    def init_episode(self, values: Values, rng: np.random.Generator) -> Condition:
+        """Place objects relative to ``self.task_pose``, set colours for the variation's named ``values``
+        (also ``self.values``); return the success condition."""
         raise NotImplementedError
 
     def expert(self) -> Iterator[Waypoint]:
@@ -147,6 +154,7 @@ class RLBenchEnv(BaseEnv):
             raise ValueError(f"{type(self).__name__} runs one scene per process (num_envs=1; got "
                              f"{kwargs['num_envs']}): run several processes instead (demo_gen/eval --workers, Ray)")
         self.variation = 0
+        self.values = self.variations.values(0) if self.variations is not None else Values()
         self.task_pose = sapien.Pose()
         self.success_condition: Condition | None = None
         super().__init__(*args, robot_uids=robot_uids, control_mode=control_mode,
@@ -207,6 +215,7 @@ class RLBenchEnv(BaseEnv):
         if not 0 <= self.variation < self.variation_count:
             raise VariationError(f"{self.task_name}: variation {variation} out of range "
                                  f"0..{self.variation_count - 1}")
+        self.values = self.variations.values(self.variation)
         self.agent.reset(REST_QPOS)
         self.agent.robot.set_joint_drive_targets(torch.tensor(REST_QPOS, dtype=torch.float32)[None],
                                                  self.agent.robot.active_joints)
@@ -216,7 +225,7 @@ class RLBenchEnv(BaseEnv):
         self.reset_feasible = False
         for self.placement_attempts in range(1, PLACEMENT_TRIES + 1):
             self.task_pose, fits = self._sample_task_pose(rng)
-            self.success_condition = self.init_episode(self.variation, rng)
+            self.success_condition = self.init_episode(self.values, rng)
             if fits and waypoints_reachable(self._kinematics(), REST_QPOS, self.expert(), check_rng,
                                    self.feasibility_joint_margin, self.feasibility_reach_margin):
                 self.reset_feasible = True
