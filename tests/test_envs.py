@@ -1,6 +1,8 @@
 """The task environments: gymnasium API, determinism, success semantics, instructions, capture."""
 
+import json
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -76,6 +78,62 @@ def test_registry():
         task_defs.variation_count("open_jar")
     with pytest.raises(ValueError):
         task_defs.instructions("open_drawer", 3)
+
+
+def test_instructions_of_every_variation_are_main_s():
+    """Each task's declared variations give, index for index, the instructions the hand-written decoders
+    gave (tests/data/instructions.json, written from them once): the same 249 variations in the same order."""
+    expected = json.loads((Path(__file__).parent / "data" / "instructions.json").read_text())
+    assert sorted(expected) == sorted(task_defs.TASKS)
+    assert sum(len(per) for per in expected.values()) == sum(map(task_defs.variation_count, task_defs.TASKS)) == 249
+    for name, per_variation in expected.items():
+        assert task_defs.variation_count(name) == len(per_variation), name
+        for v, instructions in enumerate(per_variation):
+            assert task_defs.instructions(name, v) == instructions, (name, v)
+
+
+def test_every_task_declares_its_variations():
+    from polarnet_ms.sim.variations import Values
+
+    for name in task_defs.TASKS:
+        cls = task_defs.task_class(name)
+        assert "instructions" not in vars(cls), f"{name}: instructions come from its declared variations"
+        assert len(cls.variations) == cls.variation_count
+        axes = cls.variations.axes
+        for v in range(cls.variation_count):
+            values = cls.variations.values(v)
+            assert isinstance(values, Values) and tuple(values) == axes
+    stack = task_defs.task_class("stack_blocks").variations
+    assert (stack.values(59).colour.name, stack.values(59).count) == ("white", 4)
+    assert stack.index(colour=stack.values(7).colour, count=3) == 7
+    jar = task_defs.task_class("close_jar").variations.values(3)
+    assert (jar.colour.name, jar.jar) == ("green", 1)
+    buttons = task_defs.task_class("push_buttons").variations.values(5).buttons
+    assert [c.name for c in buttons] == ["maroon", "green", "navy"]
+    assert [task_defs.task_class("place_cups").variations.values(v).count for v in range(3)] == [1, 2, 3]
+
+
+def test_variations_product_listed_and_joined():
+    from polarnet_ms.sim.colors import COLORS
+    from polarnet_ms.sim.variations import VariationError, Variations
+
+    grid = Variations.product(["{count} {colour} blocks"], colour=COLORS[:2], count=(2, 3, 4))
+    assert len(grid) == 6 and grid.axes == ("colour", "count")
+    assert [grid.instructions(v)[0] for v in (0, 2, 3)] == ["2 red blocks", "4 red blocks", "2 maroon blocks"]
+    assert grid.values(4)["count"] == 3 and grid.values(4).colour.rgb == COLORS[1].rgb
+    more = grid + Variations.listed([lambda v: f"just {v.count} {v.colour}"], ["count", "colour"], [(5, COLORS[2])])
+    assert len(more) == 7 and more.instructions(6) == ["just 5 lime"] and more.instructions(3) == grid.instructions(3)
+    for bad in (-1, 7, True):
+        with pytest.raises(VariationError, match="out of range 0..6"):
+            more.values(bad)
+    with pytest.raises(ValueError, match="axes"):
+        grid + Variations.product(["{drawer}"], drawer=("top",))
+    with pytest.raises(ValueError, match="has 1 values"):
+        Variations.listed(["{a}{b}"], ["a", "b"], [(1,)])
+    with pytest.raises(AttributeError, match="read-only"):
+        grid.values(0).count = 5
+    with pytest.raises(AttributeError, match="no variation value 'drawer'"):
+        grid.values(0).drawer
 
 
 def test_open_drawer_instructions_verbatim():
