@@ -125,6 +125,8 @@ class RLBenchEnv(BaseEnv):
     @classmethod
     def instructions(cls, variation: int) -> list[str]:
         """Every description template of the variation filled with its values, verbatim (RLBench order)."""
+        if cls.variations is None:
+            raise NotImplementedError(f"{cls.__name__} declares no variations")
         return cls.variations.instructions(variation)
 
     # ----- hooks for tasks -------------------------------------------------------------------
