@@ -44,7 +44,6 @@ import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from polarnet_ms import train
 from polarnet_ms.allocator import reexec_with_tcmalloc, tcmalloc_loaded
 from polarnet_ms.data.synthetic import make_episode
 from polarnet_ms.model import build_polarnet
@@ -53,6 +52,11 @@ from polarnet_ms.model.pointnext import SetAbstraction
 from polarnet_ms.policy import PolarNetPolicy
 from polarnet_ms.precision import choose
 from polarnet_ms.provenance import provenance
+from polarnet_ms.training.checkpoints import save_checkpoint
+from polarnet_ms.training.config import TrainConfig
+from polarnet_ms.training.loop import forward
+from polarnet_ms.training.loss import polarnet_loss
+from polarnet_ms.training.optim import make_optimizer
 
 
 def synthetic_batch(n: int, text_dim: int, g: torch.Generator) -> dict:
@@ -120,8 +124,8 @@ def make_model(args, device: str, optimised: bool):
 
 def train_step(model, opt, batch: dict, device: str, bf16: bool) -> None:
     with torch.autocast(torch.device(device).type, dtype=torch.bfloat16, enabled=bf16):
-        out = train.forward(model, batch, device)
-    loss, _ = train.polarnet_loss({k: v.float() for k, v in out.items()}, batch["target"].to(device))
+        out = forward(model, batch, device)
+    loss, _ = polarnet_loss({k: v.float() for k, v in out.items()}, batch["target"].to(device))
     opt.zero_grad()
     loss.backward()
     opt.step()
@@ -133,7 +137,7 @@ def time_train_step(args, device: str, keysteps: int, optimised: bool, model=Non
     g = torch.Generator().manual_seed(0)
     model = make_model(args, device, optimised) if model is None else model
     bf16 = optimised and choose("auto", torch.device(device)).bf16
-    opt = train.make_optimizer(model, train.TrainConfig())
+    opt = make_optimizer(model, TrainConfig())
     batch = synthetic_batch(keysteps, 384, g)
     batch["geometry"] = model.geometry(batch["fts"].to(device))
     with FlopCounterMode(display=False) as counter:
@@ -184,7 +188,7 @@ def module_table(args, device: str, keysteps: int) -> list[dict]:
     for name, mod in _parts(model):
         hooks.append(mod.register_forward_pre_hook(capture(name)))
     with torch.autocast(torch.device(device).type, dtype=torch.bfloat16, enabled=bf16):
-        train.forward(model, batch, device)
+        forward(model, batch, device)
     for h in hooks:
         h.remove()
     rows: dict[str, dict] = {}
@@ -214,7 +218,7 @@ def module_table(args, device: str, keysteps: int) -> list[dict]:
                 bwd.append(t3 - t2)
         row["fwd_s"] += float(np.median(fwd))
         row["bwd_s"] += float(np.median(bwd))
-    opt = train.make_optimizer(model, train.TrainConfig())
+    opt = make_optimizer(model, TrainConfig())
     steps = []
     for rep in range(args.iters + 1):
         t0 = time.perf_counter()
@@ -253,7 +257,7 @@ def _rank_main(rank: int, world: int, init_file: str, args, keysteps: int, queue
     model = make_model(args, "cpu", optimised=True)
     ddp = torch.nn.parallel.DistributedDataParallel(model)
     bf16 = choose("auto", torch.device("cpu")).bf16
-    opt = train.make_optimizer(model, train.TrainConfig())
+    opt = make_optimizer(model, TrainConfig())
     batch = synthetic_batch(keysteps // world, 384, torch.Generator().manual_seed(rank))
     batch["geometry"] = model.geometry(batch["fts"])
     times = []
@@ -297,9 +301,9 @@ def time_inference(args, device: str) -> dict:
     milliseconds, and one keystep's matrix-product FLOPs."""
     model = build_polarnet(args.width, args.layers)
     ckpt = Path(tempfile.gettempdir()) / "polarnet_bench.pt"
-    cfg = train.TrainConfig(width=args.width, num_layers=args.layers)
+    cfg = TrainConfig(width=args.width, num_layers=args.layers)
     keysteps, instruction, task = inference_keysteps(args.dataset)
-    train.save_checkpoint(ckpt, model.eval(), train.make_optimizer(model, cfg), 0, cfg, [task], "")
+    save_checkpoint(ckpt, model.eval(), make_optimizer(model, cfg), 0, cfg, [task], "")
     policy = PolarNetPolicy.from_checkpoint(str(ckpt), device=device)
     policy.act(keysteps[0], instruction, 0)                             # warm-up, text encoded once
     times = []

@@ -54,7 +54,7 @@ def heldout_errors(ckpt: Path, heldout: Path) -> dict:
 
     from polarnet_ms.data.dataset import DemoDataset
     from polarnet_ms.policy import PolarNetPolicy
-    from polarnet_ms.train import action_errors
+    from polarnet_ms.training.loss import action_errors
 
     policy = PolarNetPolicy.from_checkpoint(str(ckpt))
     ds = DemoDataset(heldout)

@@ -20,6 +20,9 @@ from polarnet_ms import export, train
 from polarnet_ms.checkpoint import CheckpointError, load_checkpoint
 from polarnet_ms.data.cache import CacheError, read_text_table
 from polarnet_ms.model import build_polarnet
+from polarnet_ms.training.checkpoints import save_checkpoint
+from polarnet_ms.training.config import TrainConfig
+from polarnet_ms.training.optim import make_optimizer
 
 ROOT = Path(__file__).resolve().parents[1]
 WIDTH = 8
@@ -36,15 +39,15 @@ class RunsACommand:
 
 
 def run_checkpoint(tmp: Path, width: int = WIDTH) -> dict:
-    """A training checkpoint as train.save_checkpoint writes it (a real optimiser step taken), read back."""
-    cfg = train.TrainConfig(width=width, num_layers=1, npoints=256, out=str(tmp))
+    """A training checkpoint as save_checkpoint writes it (a real optimiser step taken), read back."""
+    cfg = TrainConfig(width=width, num_layers=1, npoints=256, out=str(tmp))
     model = build_polarnet(width=width, num_layers=1)
-    optimizer = train.make_optimizer(model, cfg)
+    optimizer = make_optimizer(model, cfg)
     for p in model.parameters():
         p.grad = torch.ones_like(p)
     optimizer.step()
     path = tmp / f"valid-w{width}.pt"
-    train.save_checkpoint(path, model, optimizer, 1, cfg, ["open_drawer"], "")
+    save_checkpoint(path, model, optimizer, 1, cfg, ["open_drawer"], "")
     return torch.load(path, weights_only=True)
 
 

@@ -201,11 +201,13 @@ def test_fused_stages_compute_the_reference_function(train_mode):
 
 
 def _fit_fixed_batch(precision_bf16: bool, steps: int = 40) -> list[float]:
-    from polarnet_ms import train
+    from polarnet_ms.training.config import TrainConfig
+    from polarnet_ms.training.loss import polarnet_loss
+    from polarnet_ms.training.optim import make_optimizer
 
     torch.manual_seed(0)
     model = build_polarnet(width=8, num_layers=1).train()
-    opt = train.make_optimizer(model, train.TrainConfig(lr=2e-3))
+    opt = make_optimizer(model, TrainConfig(lr=2e-3))
     args = inputs(b=8, n=256)
     target = torch.cat([torch.rand(8, 3) * 0.4 + torch.tensor([0.0, -0.2, 0.8]),
                         torch.nn.functional.normalize(torch.randn(8, 4, generator=torch.Generator().manual_seed(3)),
@@ -216,7 +218,7 @@ def _fit_fixed_batch(precision_bf16: bool, steps: int = 40) -> list[float]:
     for _ in range(steps):
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision_bf16):
             out = model(*args, geometry=geo)
-        loss, _ = train.polarnet_loss({k: v.float() for k, v in out.items()}, target)
+        loss, _ = polarnet_loss({k: v.float() for k, v in out.items()}, target)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -253,7 +255,7 @@ def test_euler_round_trip_and_bins():
 def test_rotation_bins_head_learns_like_the_quaternion_head():
     """With Euler bins the head outputs (B, 3, 72) logits and a unit quaternion; a few steps of the
     loss on a fixed batch lower it."""
-    from polarnet_ms import train
+    from polarnet_ms.training.loss import polarnet_loss
 
     torch.manual_seed(0)
     model = build_polarnet(width=8, num_layers=1, rotation_bins=72).train()
@@ -265,7 +267,7 @@ def test_rotation_bins_head_learns_like_the_quaternion_head():
     opt = torch.optim.Adam(model.parameters(), lr=2e-3)
     losses = []
     for _ in range(8):
-        loss, parts = train.polarnet_loss(model(*args), target)
+        loss, parts = polarnet_loss(model(*args), target)
         opt.zero_grad()
         loss.backward()
         opt.step()

@@ -6,20 +6,20 @@ import sys
 
 import torch
 
-from polarnet_ms import train
+from polarnet_ms.training.data import StepSampler
 
 TINY = ["--npoints", "512", "--width", "16", "--num-layers", "1", "--batch-episodes", "1", "--num-workers", "0"]
 
 
 def test_step_sampler_shards_episodes_across_ranks():
-    samplers = [train.StepSampler(10, 3, seed=7, rank=r, world=2, start=0, num_steps=5) for r in range(2)]
+    samplers = [StepSampler(10, 3, seed=7, rank=r, world=2, start=0, num_steps=5) for r in range(2)]
     for a, b in zip(*samplers):
         eps_a, eps_b = {e for e, _ in a}, {e for e, _ in b}
         assert len(eps_a) == 3 and len(eps_b) == 3 and not eps_a & eps_b
-    single = list(train.StepSampler(10, 6, seed=7, rank=0, world=1, start=0, num_steps=5))
+    single = list(StepSampler(10, 6, seed=7, rank=0, world=1, start=0, num_steps=5))
     pairs = [a + b for a, b in zip(*samplers)]
     assert single == pairs                      # the global batch does not depend on the world size
-    resumed = list(train.StepSampler(10, 3, seed=7, rank=1, world=2, start=3, num_steps=5))
+    resumed = list(StepSampler(10, 3, seed=7, rank=1, world=2, start=3, num_steps=5))
     assert resumed == list(samplers[1])[3:]
 
 

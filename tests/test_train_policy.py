@@ -5,11 +5,17 @@ import pytest
 import torch
 
 from polarnet_ms import train
-from polarnet_ms.checkpoint import CheckpointError
+from polarnet_ms.checkpoint import CHECKPOINT_SCHEMA, CheckpointError
 from polarnet_ms.data.cache import build_cache
 from polarnet_ms.data.dataset import DemoDataset
 from polarnet_ms.data.pointcloud import PointCloudConfig
 from polarnet_ms.policy import PolarNetPolicy
+from polarnet_ms.training.checkpoints import resumed_config
+from polarnet_ms.training.config import TrainConfig, TrainError
+from polarnet_ms.training.data import Collate, WindowDataset, hold_out
+from polarnet_ms.training.loop import forward
+from polarnet_ms.training.loss import polarnet_loss
+from polarnet_ms.training.optim import lr_factor, make_optimizer
 
 TINY = ["--npoints", "512", "--width", "16", "--num-layers", "1", "--batch-episodes", "2"]
 
@@ -45,19 +51,19 @@ def test_rotation_loss_is_sign_symmetric():
     q = torch.nn.functional.normalize(torch.randn(4, 4), dim=-1)
     target = torch.cat([torch.zeros(4, 3), q, torch.ones(4, 1)], 1)
     out = {"pos": torch.zeros(4, 3), "open_logit": torch.full((4,), 20.0)}
-    _, same = train.polarnet_loss(dict(out, quat=q), target)
-    _, flipped = train.polarnet_loss(dict(out, quat=-q), target)
-    _, other = train.polarnet_loss(dict(out, quat=q.roll(1, dims=1)), target)
+    _, same = polarnet_loss(dict(out, quat=q), target)
+    _, flipped = polarnet_loss(dict(out, quat=-q), target)
+    _, other = polarnet_loss(dict(out, quat=q.roll(1, dims=1)), target)
     assert same["rot"] == pytest.approx(0.0, abs=1e-12) and flipped["rot"] == pytest.approx(0.0, abs=1e-12)
     assert other["rot"] > 0.01 and same["pos"] == 0.0 and same["open"] < 1e-6
 
 
 def test_lr_schedule_and_decay_groups():
-    cfg = train.TrainConfig(num_steps=100, warmup_steps=10)
-    assert train.lr_factor(5, cfg) == 0.5 and train.lr_factor(10, cfg) == 1.0
-    assert train.lr_factor(55, cfg) == pytest.approx(0.5) and train.lr_factor(100, cfg) == 1e-5
+    cfg = TrainConfig(num_steps=100, warmup_steps=10)
+    assert lr_factor(5, cfg) == 0.5 and lr_factor(10, cfg) == 1.0
+    assert lr_factor(55, cfg) == pytest.approx(0.5) and lr_factor(100, cfg) == 1e-5
     model = torch.nn.Sequential(torch.nn.Linear(3, 3), torch.nn.LayerNorm(3))
-    decay, no_decay = train.make_optimizer(model, cfg).param_groups
+    decay, no_decay = make_optimizer(model, cfg).param_groups
     assert len(decay["params"]) == 2 and decay["weight_decay"] == 0.001   # both weights, incl. LayerNorm
     assert len(no_decay["params"]) == 2 and no_decay["weight_decay"] == 0.0
 
@@ -89,7 +95,7 @@ def test_checkpoint_round_trip_and_action_format(overfit, data):
     assert out_a.shape == (9,) and out_a[7] in (0.0, 1.0) and out_a[8] in (0.0, 1.0)
     assert np.linalg.norm(out_a[3:7]) == pytest.approx(1.0, abs=1e-6)
     ck = torch.load(overfit, weights_only=True)
-    assert ck["step"] == 600 and ck["schema"] == train.CHECKPOINT_SCHEMA and ck["versions"]["torch"]
+    assert ck["step"] == 600 and ck["schema"] == CHECKPOINT_SCHEMA and ck["versions"]["torch"]
     assert ck["model_config"]["text_dim"] == 384 and ck["tasks"] == ["open_drawer"]
     assert ck["keeps_table_points"] == {"open_drawer": False}
 
@@ -122,8 +128,8 @@ def test_resume_takes_the_schedule_and_data_from_the_checkpoint(data, tmp_path, 
     ck = torch.load(out / "last.pt", weights_only=True)
     assert ck["step"] == 2 and ck["train_config"]["num_steps"] == 4 and ck["train_config"]["datasets"] == [str(cache)]
     assert ck["model_config"]["width"] == 16 and ck["train_config"]["stop_after"] == 2
-    schedule = train.TrainConfig(num_steps=4, warmup_steps=1)
-    assert ck["optimizer"]["param_groups"][0]["lr"] == pytest.approx(5e-4 * train.lr_factor(2, schedule))
+    schedule = TrainConfig(num_steps=4, warmup_steps=1)
+    assert ck["optimizer"]["param_groups"][0]["lr"] == pytest.approx(5e-4 * lr_factor(2, schedule))
     capsys.readouterr()
     for flags, said in ((["--num-steps", "100000"], "--num-steps 100000 (the run: 4) contradicts it"),
                         (["--preset", "cpu2h"], "--preset cpu2h (the run: '') contradicts it"),
@@ -134,7 +140,7 @@ def test_resume_takes_the_schedule_and_data_from_the_checkpoint(data, tmp_path, 
     assert torch.load(out / "last.pt", weights_only=True)["step"] == 2
     again = ["--datasets", str(cache), *TINY, "--num-steps", "4", "--warmup-steps", "1", "--num-workers", "0"]
     flags, given = train.parse_command(["--out", str(out), "--resume", *again])
-    cfg = train.resumed_config(flags, ck, out / "last.pt", given)
+    cfg = resumed_config(flags, ck, out / "last.pt", given)
     assert cfg.num_steps == 4 and cfg.save_every == 100   # the run's whole command line, repeated, is no clash
 
 
@@ -163,10 +169,10 @@ def test_val_fraction_holds_out_from_every_dataset(data, small_dataset, tmp_path
     row = json.loads((out / "val.jsonl").read_text().splitlines()[0])
     assert set(row["per_task"]) == {"open_drawer", "push_buttons"}
     a, b = Path("a"), Path("b")
-    kept, held = train.hold_out([(a, {"num_episodes": 10}), (b, {"num_episodes": 3})], 0.2)
+    kept, held = hold_out([(a, {"num_episodes": 10}), (b, {"num_episodes": 3})], 0.2)
     assert held == [(a, 8), (a, 9), (b, 2)] and len(kept) == 10
-    with pytest.raises(train.TrainError, match="no training episodes of b"):
-        train.hold_out([(a, {"num_episodes": 10}), (b, {"num_episodes": 1})], 0.2)
+    with pytest.raises(TrainError, match="no training episodes of b"):
+        hold_out([(a, {"num_episodes": 10}), (b, {"num_episodes": 1})], 0.2)
 
 
 def test_bad_inputs_give_one_line_errors(data, tmp_path, capsys):
@@ -191,16 +197,16 @@ def test_precomputed_geometry_batches_match_model(data):
     _, _, cache = data
     from polarnet_ms.data.cache import load_episode
     from polarnet_ms.model import build_polarnet
-    ds = train.WindowDataset([(cache, 0), (cache, 1)], {s: torch.randn(4, 384) for s in
-                             load_episode(cache, 0)["info"]["instructions"]}, 512, 3)
+    ds = WindowDataset([(cache, 0), (cache, 1)], {s: torch.randn(4, 384) for s in
+                       load_episode(cache, 0)["info"]["instructions"]}, 512, 3)
     model = build_polarnet(width=8, num_layers=1).eval()
     windows = [ds[(0, 7)], ds[(1, 8)]]
     assert [len(w) for w in windows] == [3, 3] and windows[0][0]["step_id"] <= 1
-    batch = train.Collate(model.cfg)(windows)
+    batch = Collate(model.cfg)(windows)
     assert batch["fts"].shape == (6, 512, 10) and batch["target"].shape == (6, 9) and batch["state"].shape == (6, 8)
     with torch.no_grad():
-        a = train.forward(model, batch, "cpu")
-        b = train.forward(model, {k: v for k, v in batch.items() if k != "geometry"}, "cpu")
+        a = forward(model, batch, "cpu")
+        b = forward(model, {k: v for k, v in batch.items() if k != "geometry"}, "cpu")
     torch.testing.assert_close(a["pos"], b["pos"])
 
 

@@ -1,6 +1,8 @@
 """A long recipe in stages: a run ends on a time budget, and the next stage continues its schedule from
 the exported checkpoint on a machine without the run directory (--init ... --init-continue)."""
 
+from dataclasses import asdict
+
 import pytest
 import torch
 
@@ -9,6 +11,10 @@ from polarnet_ms.data.cache import build_cache
 from polarnet_ms.data.dataset import DemoDataset
 from polarnet_ms.data.pointcloud import PointCloudConfig
 from polarnet_ms.export import export
+from polarnet_ms.model.polarnet import PolarNetConfig
+from polarnet_ms.training.checkpoints import HEAD_OUTPUT_LAYER, init_weights, resumed_config
+from polarnet_ms.training.config import REWARM_STEPS, TrainConfig, TrainError
+from polarnet_ms.training.optim import lr_factor
 
 TINY = ["--npoints", "512", "--width", "16", "--num-layers", "1", "--batch-episodes", "2", "--warmup-steps", "2",
         "--save-every", "2", "--log-every", "1"]
@@ -45,8 +51,8 @@ def test_init_continue_goes_on_with_the_schedule(cache, tmp_path, capsys):
     moved = max(float((after_one["model"][k].float() - v.float()).abs().max()) for k, v in stage1["model"].items()
                 if v.is_floating_point() and "running" not in k)
     assert 0 < moved < 1e-3
-    assert train.lr_factor(3, train.TrainConfig(num_steps=6, warmup_steps=2), 3) == pytest.approx(
-        train.lr_factor(3, train.TrainConfig(num_steps=6, warmup_steps=2)) / train.REWARM_STEPS)
+    assert lr_factor(3, TrainConfig(num_steps=6, warmup_steps=2), 3) == pytest.approx(
+        lr_factor(3, TrainConfig(num_steps=6, warmup_steps=2)) / REWARM_STEPS)
     capsys.readouterr()
     # another schedule length is refused, in one line, before anything is written
     assert train.main([*args[:-1], "9", "--init", str(tmp_path / "stage1.pt"), "--init-continue",
@@ -60,21 +66,19 @@ def test_init_continue_goes_on_with_the_schedule(cache, tmp_path, capsys):
 def test_resume_keeps_the_stage_budget_unless_given(tmp_path):
     """A resumed stage keeps the run's --stop-after-hours (the preset's 2.4 h) unless the command line
     gives another, like the rest of the run's config."""
-    ck = {"train_config": {**train.asdict(train.TrainConfig(stop_after_hours=2.4, num_steps=3000))},
-          "model_config": train.asdict(train.PolarNetConfig())}
-    kept = train.resumed_config(train.TrainConfig(resume=True), ck, tmp_path / "last.pt", given={"resume", "out"})
+    ck = {"train_config": {**asdict(TrainConfig(stop_after_hours=2.4, num_steps=3000))},
+          "model_config": asdict(PolarNetConfig())}
+    kept = resumed_config(TrainConfig(resume=True), ck, tmp_path / "last.pt", given={"resume", "out"})
     assert kept.stop_after_hours == 2.4 and kept.num_steps == 3000
-    changed = train.resumed_config(train.TrainConfig(resume=True, stop_after_hours=1.0), ck, tmp_path / "last.pt",
-                                   given={"resume", "out", "stop_after_hours"})
+    changed = resumed_config(TrainConfig(resume=True, stop_after_hours=1.0), ck, tmp_path / "last.pt",
+                             given={"resume", "out", "stop_after_hours"})
     assert changed.stop_after_hours == 1.0
 
 
 def test_init_across_heads_copies_the_rows_that_mean_the_same():
     """A quaternion checkpoint without the collision output starts a run with Euler bins and the collision
     output: every shared layer and the open row are copied, the new rotation and collision rows are not."""
-    from dataclasses import asdict
-
-    from polarnet_ms.model.polarnet import PolarNet, PolarNetConfig
+    from polarnet_ms.model.polarnet import PolarNet
 
     base = dict(in_channels=10, width=16, num_layers=1, text_dim=384)
     torch.manual_seed(0)
@@ -84,14 +88,14 @@ def test_init_across_heads_copies_the_rows_that_mean_the_same():
     new = PolarNet(new_cfg)
     fresh = {k: v.clone() for k, v in new.state_dict().items()}
     ck = {"model": old.state_dict(), "model_config": asdict(old.cfg), "text_encoder": {"name": "minilm"}}
-    train.init_weights(new, ck, "old.pt", asdict(new_cfg), "minilm")
+    init_weights(new, ck, "old.pt", asdict(new_cfg), "minilm")
     got, src = new.state_dict(), old.state_dict()
-    layer = train.HEAD_OUTPUT_LAYER
+    layer = HEAD_OUTPUT_LAYER
     assert all(torch.equal(got[k], src[k]) for k in src if not k.startswith(layer))
     w = got[f"{layer}.weight"]                                             # (216 + 2, c) rows
     assert torch.equal(w[216], src[f"{layer}.weight"][4])                  # open: the quaternion's row 4
     assert torch.equal(w[:216], fresh[f"{layer}.weight"][:216])            # rotation bins: fresh
     assert torch.equal(w[217], fresh[f"{layer}.weight"][217])              # collision: fresh
-    with pytest.raises(train.TrainError, match="another model config"):
-        train.init_weights(PolarNet(PolarNetConfig(**{**base, "width": 8})), ck, "old.pt",
+    with pytest.raises(TrainError, match="another model config"):
+        init_weights(PolarNet(PolarNetConfig(**{**base, "width": 8})), ck, "old.pt",
                            asdict(PolarNetConfig(**{**base, "width": 8})), "minilm")

@@ -1,0 +1,56 @@
+"""PolarNet's training loss and the errors of a prediction against the next keystep (validation, reports)."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from ..model.rotation import euler_bins
+
+
+def polarnet_loss(out: dict, target: torch.Tensor) -> tuple[torch.Tensor, dict]:
+    """target (B, 9) [xyz m, quat xyzw, open, ignore_collisions]: position MSE (m^2) + sign-symmetric
+    quaternion MSE (or the Euler bins' cross-entropy) + open BCE (+ ignore-collisions BCE, weighted as the open
+    state, with the collision head)."""
+    pos = F.mse_loss(out["pos"], target[:, :3])
+    q, q_gt = out["quat"], target[:, 3:7]
+    if "rot_logits" in out:   # Euler bins: cross-entropy per angle, averaged over the three
+        logits = out["rot_logits"]                                          # (B, 3, bins)
+        rot = F.cross_entropy(logits.flatten(0, 1), euler_bins(q_gt, logits.shape[-1]).flatten())
+    else:
+        rot = torch.minimum(((q - q_gt) ** 2).mean(-1), ((q + q_gt) ** 2).mean(-1)).mean()
+    opn = F.binary_cross_entropy_with_logits(out["open_logit"], target[:, 7])
+    terms = {"pos": pos, "rot": rot, "open": opn}
+    if "collision_logit" in out:
+        terms["collision"] = F.binary_cross_entropy_with_logits(out["collision_logit"], target[:, 8])
+    return sum(terms.values()), {k: v.item() for k, v in terms.items()}
+
+
+def action_errors(pos: torch.Tensor, quat: torch.Tensor, opened: torch.Tensor, target: torch.Tensor,
+                  ignore: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """pos (B, 3) m, quat (B, 4) xyzw, opened (B,) 0/1, target (B, 9) [xyz, quat, open, ignore_collisions],
+    ignore (B,) 0/1 or None -> per keystep: position error (cm), rotation error (degrees, geodesic,
+    sign-symmetric), open state correct (0/1), collision flag correct (0/1, with ``ignore``)."""
+    err = (pos.float() - target[:, :3]).norm(dim=-1) * 100
+    dot = (F.normalize(quat.float(), dim=-1) * F.normalize(target[:, 3:7], dim=-1)).sum(-1).abs().clamp(max=1.0)
+    errors = {"pos_cm": err, "rot_deg": torch.rad2deg(2 * torch.acos(dot)),
+              "open_acc": (opened.float() == target[:, 7]).float()}
+    if ignore is not None:
+        errors["collision_acc"] = (ignore.float() == target[:, 8]).float()
+    return errors
+
+
+def prediction_errors(out: dict, target: torch.Tensor) -> dict[str, torch.Tensor]:
+    """:func:`action_errors` of the network's output (open, ignore collisions = positive logit)."""
+    ignore = out["collision_logit"] > 0 if "collision_logit" in out else None
+    return action_errors(out["pos"], out["quat"], out["open_logit"] > 0, target, ignore)
+
+
+def error_summary(errs: dict[str, torch.Tensor]) -> dict[str, float]:
+    """Per-keystep errors (:func:`action_errors`) -> their means and medians, and the number of keysteps."""
+    summary = {"pos_cm_mean": float(errs["pos_cm"].mean()), "pos_cm_median": float(errs["pos_cm"].median()),
+               "rot_deg_mean": float(errs["rot_deg"].mean()), "rot_deg_median": float(errs["rot_deg"].median()),
+               "open_acc": float(errs["open_acc"].mean()), "keysteps": int(len(errs["pos_cm"]))}
+    if "collision_acc" in errs:
+        summary["collision_acc"] = float(errs["collision_acc"].mean())
+    return summary
