@@ -14,8 +14,8 @@ import numpy as np
 import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.builders import build_chest_of_drawers
 from polarnet_ms.sim.conditions import JointMoved
+from polarnet_ms.sim.furniture import build_chest_of_drawers
 from polarnet_ms.sim.waypoints import HORIZONTAL_GRASP, Waypoint
 
 OPTIONS = ("bottom", "middle", "top")

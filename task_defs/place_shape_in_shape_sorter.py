@@ -54,16 +54,10 @@ import numpy as np
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import DetectedIn, sensor_box
+from polarnet_ms.sim.furniture import SORTER, build_shape_sorter
+from polarnet_ms.sim.polygons import offset_polygon, placed
 from polarnet_ms.sim.poses import grasping, nearest_equivalent, raised, task_local, yaw_of, yaw_pose
-from polarnet_ms.sim.shapes import (
-    SORTER,
-    SORTER_SHAPES,
-    build_shape_sorter,
-    build_sorter_shape,
-    carry_held,
-    offset_polygon,
-    placed,
-)
+from polarnet_ms.sim.shapes import SORTER_SHAPES, build_sorter_shape, carry_held
 from polarnet_ms.sim.spawn import BoundaryError, SpawnBoundary
 from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
 

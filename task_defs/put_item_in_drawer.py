@@ -27,8 +27,8 @@ import numpy as np
 import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.builders import build_chest_of_drawers
 from polarnet_ms.sim.conditions import DetectedIn, Volume
+from polarnet_ms.sim.furniture import build_chest_of_drawers
 from polarnet_ms.sim.kitchen import build_box_item
 from polarnet_ms.sim.poses import yaw_pose
 from polarnet_ms.sim.waypoints import HORIZONTAL_GRASP, TOP_DOWN, Waypoint

@@ -49,7 +49,7 @@ import numpy as np
 import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.builders import add_box, build_box, half_extents
+from polarnet_ms.sim.builders import add_box, build_box
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, sensor_box
 from polarnet_ms.sim.poses import about_x, pose_from_matrix, pose_in_hand, task_local
 from polarnet_ms.sim.waypoints import Waypoint
@@ -116,11 +116,11 @@ def build_broom(scene):
     head_density = HEAD_MASS / float(np.prod(HEAD_SIZE))
     handle_density = HANDLE_MASS / (HANDLE_LENGTH * HANDLE_WIDTH ** 2)
     w, d, h = HEAD_SIZE
-    add_box(builder, (0, 0, h / 2), [w / 2, d / 2, h / 2], density=head_density)
-    add_box(builder, (0, 0, 0.3 * h), half_extents((w, d, 0.6 * h)), BRISTLES, collision=False)
-    add_box(builder, (0, 0, 0.8 * h), half_extents((w, d, 0.4 * h)), WOOD, collision=False)
+    add_box(builder, (0, 0, h / 2), HEAD_SIZE, density=head_density)
+    add_box(builder, (0, 0, 0.3 * h), (w, d, 0.6 * h), BRISTLES, collision=False)
+    add_box(builder, (0, 0, 0.8 * h), (w, d, 0.4 * h), WOOD, collision=False)
     centre = np.array([0.0, 0.0, h]) + HANDLE_AXIS * HANDLE_LENGTH / 2
-    add_box(builder, about_x(-LEAN, centre), half_extents((HANDLE_WIDTH, HANDLE_WIDTH, HANDLE_LENGTH)), WOOD,
+    add_box(builder, about_x(-LEAN, centre), (HANDLE_WIDTH, HANDLE_WIDTH, HANDLE_LENGTH), WOOD,
             density=handle_density, friction=HANDLE_FRICTION)
     builder.initial_pose = sapien.Pose()
     return builder.build(name="broom")
@@ -129,21 +129,21 @@ def build_broom(scene):
 def build_dustpan(scene, pan: Dustpan, rgb):
     builder = scene.create_actor_builder()
     (w, d), h = pan.size, pan.wall_height
-    add_box(builder, (0, -LIP / 2, FLOOR / 2), half_extents((w, d - LIP, FLOOR)), rgb, density=1000.0,
+    add_box(builder, (0, -LIP / 2, FLOOR / 2), (w, d - LIP, FLOOR), rgb, density=1000.0,
             friction=PAN_FRICTION)
     slope = np.arctan2(FLOOR, LIP)  # the ramp's top runs from the table at the front edge up to the floor
     top_mid = np.array([0.0, d / 2 - LIP / 2, FLOOR / 2])
     normal = np.array([0.0, np.sin(slope), np.cos(slope)])
-    add_box(builder, about_x(-slope, top_mid - normal * WALL / 2), half_extents((w, np.hypot(LIP, FLOOR), WALL)), rgb,
+    add_box(builder, about_x(-slope, top_mid - normal * WALL / 2), (w, np.hypot(LIP, FLOOR), WALL), rgb,
             density=1000.0, friction=PAN_FRICTION)
-    add_box(builder, (0, -d / 2 + WALL / 2, h / 2), half_extents((w, WALL, h)), rgb, density=1000.0)
+    add_box(builder, (0, -d / 2 + WALL / 2, h / 2), (w, WALL, h), rgb, density=1000.0)
     side = SIDE_DEPTH * d
     for x in (-w / 2 + WALL / 2, w / 2 - WALL / 2):
-        add_box(builder, (x, -d / 2 + side / 2, h / 2), half_extents((WALL, side, h)), rgb, density=1000.0)
+        add_box(builder, (x, -d / 2 + side / 2, h / 2), (WALL, side, h), rgb, density=1000.0)
     direction = np.array([0.0, -np.cos(pan.handle_elevation), np.sin(pan.handle_elevation)])
     start = np.array([0.0, -d / 2 + WALL / 2, h])
     add_box(builder, about_x(np.pi / 2 - pan.handle_elevation, start + direction * pan.handle_length / 2),
-            half_extents((0.02, 0.02, pan.handle_length)), rgb, density=1000.0)
+            (0.02, 0.02, pan.handle_length), rgb, density=1000.0)
     builder.initial_pose = sapien.Pose()
     return builder.build_static(name=f"dustpan_{pan.name}")
 

@@ -15,8 +15,10 @@ from conftest import assert_one_mode
 import task_defs.insert_onto_square_peg as peg_task
 import task_defs.place_shape_in_shape_sorter as sorter_task
 from polarnet_ms.maniskill_structs import entities, rigid_body
+from polarnet_ms.sim.furniture import PEG, SORTER
+from polarnet_ms.sim.polygons import convex_pieces
 from polarnet_ms.sim.poses import task_local
-from polarnet_ms.sim.shapes import PEG, RING, SORTER, SORTER_SHAPES, convex_pieces
+from polarnet_ms.sim.shapes import RING, SORTER_SHAPES
 
 SORTER_ENV, PEG_ENV = sorter_task.PlaceShapeInShapeSorter, peg_task.InsertOntoSquarePeg
 # RLBench's colour list (rlbench/const.py), variation order

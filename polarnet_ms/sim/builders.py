@@ -1,4 +1,4 @@
-"""Primitive builders shared by tasks: coloured boxes, a chest of drawers, spring buttons.
+"""Primitive builders shared by tasks: coloured boxes and cylinders, extruded regions, spring buttons.
 
 Everything is built at the origin; tasks place objects relative to ``env.task_pose`` in
 ``init_episode``. Sizes are metres; colours RGB in [0, 1].
@@ -12,11 +12,11 @@ import numpy as np
 import sapien
 
 from ..maniskill_structs import entities, rigid_bodies
+from .meshes import cached_mesh_file
+from .polygons import region_meshes
 from .poses import about_y, about_z
 
 WOOD = (0.72, 0.62, 0.48)
-DRAWER_WOOD = (0.86, 0.81, 0.74)
-HANDLE_GREY = (0.35, 0.35, 0.35)
 
 # Joint frame: a prismatic joint moves along its frame's +x.
 ALONG_Y = about_z(np.pi / 2)    # x -> +y
@@ -32,25 +32,21 @@ def friction_material(friction: float) -> sapien.physx.PhysxMaterial:
     return sapien.physx.PhysxMaterial(friction, friction, 0.0)
 
 
-def add_box(builder, at, half_size, rgb=None, collision: bool = True, density: float = 500.0,
+def add_box(builder, at, size, rgb=None, collision: bool = True, density: float = 500.0,
             friction: float | sapien.physx.PhysxMaterial | None = None) -> None:
-    """A box of half extents ``half_size`` (SAPIEN's convention for a shape in a builder; the actor builders
-    take full edge lengths) at ``at`` (a pose, or a centre point) in an actor or link builder's frame:
-    collision unless ``collision`` is False, of ``density`` kg/m^3 and ``friction`` (a coefficient, static =
-    dynamic, or a PhysX material; None: the scene's default, 0.3), and a visual of colour ``rgb`` unless it
-    is None."""
+    """A box of full edge lengths ``size`` (3,), as :func:`build_box` and every task constant take it (SAPIEN's
+    shapes take half extents: converted here), at ``at`` (a pose, or a centre point) in an actor or link
+    builder's frame: collision unless ``collision`` is False, of ``density`` kg/m^3 and ``friction`` (a
+    coefficient, static = dynamic, or a PhysX material; None: the scene's default, 0.3), and a visual of colour
+    ``rgb`` unless it is None."""
     pose = at if isinstance(at, sapien.Pose) else sapien.Pose(p=np.asarray(at, dtype=np.float64))
+    half_size = [float(s) / 2 for s in size]
     if collision:
         physical = friction if friction is None or isinstance(friction, sapien.physx.PhysxMaterial) \
             else friction_material(friction)
         builder.add_box_collision(pose, half_size, material=physical, density=density)
     if rgb is not None:
         builder.add_box_visual(pose, half_size, material=material(rgb))
-
-
-def half_extents(size) -> list[float]:
-    """Half extents of a box of full edge lengths ``size``."""
-    return [float(s) / 2 for s in size]
 
 
 def build_box(scene, name: str, size, rgb, body: str = "dynamic", density: float = 500.0,
@@ -62,7 +58,7 @@ def build_box(scene, name: str, size, rgb, body: str = "dynamic", density: float
     if mass is not None:
         density = mass / float(np.prod(np.asarray(size, dtype=np.float64)))
     builder = scene.create_actor_builder()
-    add_box(builder, at, half_extents(size), rgb, collision=collision, density=density, friction=friction)
+    add_box(builder, at, size, rgb, collision=collision, density=density, friction=friction)
     builder.initial_pose = sapien.Pose() if initial_pose is None else initial_pose
     build = {"dynamic": builder.build, "static": builder.build_static, "kinematic": builder.build_kinematic}[body]
     return build(name=name)
@@ -85,6 +81,32 @@ def with_solver_iterations(actor, iterations: int):
     return actor
 
 
+def add_region(builder, key: str, outer, holes, z0: float, z1: float, rgb, density: float = 1000.0) -> None:
+    """Visual and convex collision pieces of an extruded region; ``key`` names the cached mesh
+    files and must change with the geometry."""
+    import trimesh
+
+    made = {}
+
+    def meshes():
+        if not made:
+            made["visual"], made["pieces"] = region_meshes(outer, holes, z0, z1)
+        return made["visual"], made["pieces"]
+
+    visual = cached_mesh_file(f"{key}_visual.obj", lambda: meshes()[0])
+    collision = cached_mesh_file(f"{key}_pieces.obj", lambda: trimesh.Scene(meshes()[1]))
+    builder.add_visual_from_file(visual, material=material(rgb))
+    builder.add_multiple_convex_collisions_from_file(collision, density=density)
+
+
+def geometry_key(*arrays) -> str:
+    """A short digest of ``arrays`` (rounded to 0.1 um) naming an :func:`add_region` mesh file."""
+    import hashlib
+
+    digest = hashlib.sha1(b"".join(np.round(np.asarray(a, dtype=np.float64), 7).tobytes() for a in arrays))
+    return digest.hexdigest()[:12]
+
+
 def set_color(entity_like, rgb) -> None:
     """Recolour every render shape of an actor or link (ManiSkill struct or SAPIEN entity)."""
     for entity in entities(entity_like):
@@ -92,66 +114,6 @@ def set_color(entity_like, rgb) -> None:
         for shape in body.render_shapes:
             for part in shape.parts:
                 part.material.set_base_color([*rgb, 1.0])
-
-
-@dataclass
-class ChestOfDrawers:
-    """A fixed frame with three drawers on prismatic joints along +y (the front faces +y).
-
-    Joint i (0 bottom, 1 middle, 2 top) opens 0 -> ``travel`` metres toward +y.
-    ``handles[i]`` is the handle bar centre in the drawer link's frame.
-    """
-    articulation: object
-    drawers: list
-    handles: list
-
-    def handle_pose(self, i: int) -> sapien.Pose:
-        return self.drawers[i].pose.sp * sapien.Pose(p=self.handles[i])
-
-
-def build_chest_of_drawers(scene, name: str = "chest", width: float = 0.38, depth: float = 0.38,
-                           height: float = 0.38, legs: float = 0.087,
-                           drawer_centres_z=(0.163, 0.283, 0.403), drawer_size=(0.368, 0.357, 0.112),
-                           handle_standoff: float = 0.035, travel: float = 0.30) -> ChestOfDrawers:
-    wall = 0.01
-    b = scene.create_articulation_builder()
-    b.initial_pose = sapien.Pose()
-    root = b.create_link_builder()
-    root.set_name(f"{name}_frame")
-    hw, hd = width / 2, depth / 2
-    z0, z1 = legs, legs + height
-    for x in (-hw + wall / 2, hw - wall / 2):  # side walls
-        add_box(root, (x, 0, (z0 + z1) / 2), (wall / 2, hd, height / 2), WOOD)
-    add_box(root, (0, -hd + wall / 2, (z0 + z1) / 2), (hw, wall / 2, height / 2), WOOD)  # back
-    add_box(root, (0, 0, z1 - wall / 2), (hw, hd, wall / 2), WOOD)  # top
-    add_box(root, (0, 0, z0 + wall / 2), (hw, hd, wall / 2), WOOD)  # bottom
-    for x in (-hw + 0.02, hw - 0.02):  # legs
-        for y in (-hd + 0.02, hd - 0.02):
-            add_box(root, (x, y, legs / 2), (0.015, 0.015, legs / 2), WOOD)
-    dw, dd, dh = (s / 2 for s in drawer_size)
-    drawers, handles = [], []
-    for i, zc in enumerate(drawer_centres_z):
-        link = b.create_link_builder(root)
-        link.set_name(f"{name}_drawer_{i}")
-        link.set_joint_name(f"{name}_drawer_joint_{i}")
-        # Drawer link frame: centre of its front panel's back face at q = 0.
-        link.set_joint_properties("prismatic", limits=[[0.0, travel]],
-                                  pose_in_parent=sapien.Pose(p=[0, hd - wall, zc]) * ALONG_Y,
-                                  pose_in_child=ALONG_Y, friction=0.0, damping=2.0)
-        add_box(link, (0, wall / 2, 0), (hw - 0.002, wall / 2, dh + 0.004), DRAWER_WOOD)  # front panel
-        add_box(link, (0, -dd, -dh + wall / 2), (dw - wall, dd, wall / 2), DRAWER_WOOD, density=300)  # floor
-        for x in (-dw + wall, dw - wall):
-            add_box(link, (x, -dd, 0), (wall / 2, dd, dh * 0.8), DRAWER_WOOD, density=300)
-        add_box(link, (0, -2 * dd + wall, 0), (dw - wall, wall / 2, dh * 0.8), DRAWER_WOOD, density=300)
-        handle = np.array([0.0, wall + handle_standoff, 0.0])
-        add_box(link, handle, (0.06, 0.008, 0.008), HANDLE_GREY)  # bar along x
-        for x in (-0.05, 0.05):
-            add_box(link, (x, wall + handle_standoff / 2, 0), (0.006, handle_standoff / 2, 0.006), HANDLE_GREY)
-        drawers.append(link)
-        handles.append(handle)
-    articulation = b.build(name=name, fix_root_link=True)
-    links = {link.name: link for link in articulation.links}
-    return ChestOfDrawers(articulation, [links[f"{name}_drawer_{i}"] for i in range(len(drawer_centres_z))], handles)
 
 
 @dataclass
@@ -178,7 +140,7 @@ def build_button(scene, name: str, base_size=(0.10, 0.10, 0.021), cap_radius=0.0
     b.initial_pose = sapien.Pose()
     base = b.create_link_builder()
     base.set_name(f"{name}_base")
-    add_box(base, (0, 0, base_size[2] / 2), [s / 2 for s in base_size], (0.5, 0.5, 0.5))
+    add_box(base, (0, 0, base_size[2] / 2), base_size, (0.5, 0.5, 0.5))
     cap = b.create_link_builder(base)
     cap.set_name(f"{name}_cap")
     cap.set_joint_name(f"{name}_joint")

@@ -96,9 +96,9 @@ def add_cup_collision(builder, shape: CupShape, density: float, physical_materia
             # Outward along the box's x, tangent along its y; lean tips its top outward.
             half_w = (radius + half_t) * np.tan(half_angle) + half_t
             pose = turn * about_y(lean, [radius, 0.0, z])
-            add_box(builder, pose, [half_t, half_w, half_h], density=density, friction=physical_material)
+            add_box(builder, pose, [2 * half_t, 2 * half_w, 2 * half_h], density=density, friction=physical_material)
     floor_half = s.bottom_radius * np.cos(np.pi / 4) - s.wall
-    add_box(builder, (0, 0, s.floor / 2), [floor_half, floor_half, s.floor / 2], density=density,
+    add_box(builder, (0, 0, s.floor / 2), [2 * floor_half, 2 * floor_half, s.floor], density=density,
             friction=physical_material)
 
 
@@ -178,15 +178,17 @@ def build_mug(scene, name: str, rgb=MUG_WHITE, density: float = 800.0, friction:
     for k in range(s.sectors):
         azimuth = 2 * np.pi * k / s.sectors          # flat faces at +-y, where the pads close
         pose = about_z(azimuth, [radius * np.cos(azimuth), radius * np.sin(azimuth), s.height / 2])
-        add_box(builder, pose, [s.wall / 2, half_w, s.height / 2], density=density, friction=physical)
+        add_box(builder, pose, [s.wall, 2 * half_w, s.height], density=density, friction=physical)
     floor_half = (s.radius - s.wall) * np.cos(np.pi / 4)
-    add_box(builder, (0, 0, s.floor / 2), [floor_half, floor_half, s.floor / 2], density=density, friction=physical)
+    add_box(builder, (0, 0, s.floor / 2), [2 * floor_half, 2 * floor_half, s.floor], density=density,
+            friction=physical)
     (r0, r1), (z0, z1) = s.hole_radial, s.hole_z
     bars = [((r0 + r1 + s.bar) / 2 - s.wall / 2, z1 + s.bar / 2, (r1 + s.bar - r0 + s.wall) / 2, s.bar / 2),  # top
             (r1 + s.bar / 2, (z0 + z1) / 2, s.bar / 2, (z1 - z0) / 2),                                       # outer
             ((r0 + r1 + s.bar) / 2 - s.wall / 2, z0 - s.bar / 2, (r1 + s.bar - r0 + s.wall) / 2, s.bar / 2)]  # bottom
     for x, z, half_x, half_z in bars:
-        add_box(builder, (x, 0.0, z), [half_x, s.bar_half_width, half_z], rgb, density=density, friction=physical)
+        add_box(builder, (x, 0.0, z), [2 * half_x, 2 * s.bar_half_width, 2 * half_z], rgb, density=density,
+                friction=physical)
     builder.add_visual_from_file(mug_visual_file(shape), material=material(rgb))
     builder.initial_pose = sapien.Pose()
     mug = with_solver_iterations(builder.build(name=name), solver_position_iterations)
@@ -246,7 +248,7 @@ def build_mug_tree(scene, name: str = "mug_tree", shape: MugTreeShape = MUG_TREE
     """A kinematic mug tree; its spokes are high-friction capsules so a hung mug stays put."""
     s = shape
     builder = scene.create_actor_builder()
-    add_box(builder, (0, 0, s.base_height / 2), [s.base_half, s.base_half, s.base_height / 2], TREE_WOOD,
+    add_box(builder, (0, 0, s.base_height / 2), [2 * s.base_half, 2 * s.base_half, s.base_height], TREE_WOOD,
             density=1000.0)
     add_cylinder_z(builder, (0, 0, s.pole_height / 2), s.pole_radius, s.pole_height / 2, TREE_WOOD)
     grip = friction_material(spoke_friction)

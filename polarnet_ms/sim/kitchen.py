@@ -39,7 +39,7 @@ class Tap:
 
     SIDE_Y = (0.11, -0.11)          # handle axes in the tap frame (m)
     AXIS_TOP = 0.115                 # top of the fixed posts, where the joints sit
-    BAR_Z, BAR_HALF = 0.137, (0.05, 0.009, 0.008)   # lever bar centre height and half extents
+    BAR_Z, BAR_SIZE = 0.137, (0.10, 0.018, 0.016)   # lever bar centre height and edge lengths
     grasp_height = BAR_Z + 0.005
 
 
@@ -50,10 +50,10 @@ def build_tap(scene, name: str = "tap", limits=((0.0, 2.1), (-2.1, 0.0))) -> Tap
     b.initial_pose = sapien.Pose()
     root = b.create_link_builder()
     root.set_name(f"{name}_body")
-    add_box(root, (0, 0, 0.01), (0.04, 0.15, 0.01), CHROME)
+    add_box(root, (0, 0, 0.01), (0.08, 0.30, 0.02), CHROME)
     add_cylinder_z(root, (0, 0, 0.095), 0.022, 0.075, CHROME)              # column, z 0.02 .. 0.17
-    add_box(root, (-0.06, 0, 0.158), (0.06, 0.012, 0.012), CHROME)         # spout arm
-    add_box(root, (-0.112, 0, 0.135), (0.01, 0.01, 0.015), CHROME)         # nozzle
+    add_box(root, (-0.06, 0, 0.158), (0.12, 0.024, 0.024), CHROME)         # spout arm
+    add_box(root, (-0.112, 0, 0.135), (0.02, 0.02, 0.03), CHROME)          # nozzle
     handles = []
     for side, y in enumerate(Tap.SIDE_Y):
         add_cylinder_z(root, (0, y, (0.02 + Tap.AXIS_TOP) / 2), 0.01, (Tap.AXIS_TOP - 0.02) / 2, CHROME)
@@ -65,11 +65,11 @@ def build_tap(scene, name: str = "tap", limits=((0.0, 2.1), (-2.1, 0.0))) -> Tap
                                   pose_in_parent=sapien.Pose(p=[0, y, Tap.AXIS_TOP]) * ALONG_Z,
                                   pose_in_child=ALONG_Z, friction=0.02, damping=0.3)
         bar_local_z = Tap.BAR_Z - Tap.AXIS_TOP
-        add_cylinder_z(link, (0, 0, (bar_local_z - Tap.BAR_HALF[2]) / 2), 0.007,
-                       (bar_local_z - Tap.BAR_HALF[2]) / 2, CHROME)                 # hub
-        add_box(link, (0, 0, bar_local_z), Tap.BAR_HALF, CHROME)                    # lever bar
+        add_cylinder_z(link, (0, 0, (bar_local_z - Tap.BAR_SIZE[2] / 2) / 2), 0.007,
+                       (bar_local_z - Tap.BAR_SIZE[2] / 2) / 2, CHROME)             # hub
+        add_box(link, (0, 0, bar_local_z), Tap.BAR_SIZE, CHROME)                    # lever bar
         cap = (0.8, 0.1, 0.1) if side == 0 else (0.1, 0.2, 0.8)                    # hot / cold marks
-        add_cylinder_z(link, (0, 0, bar_local_z + Tap.BAR_HALF[2] + 0.001), 0.006, 0.001, cap, collision=False)
+        add_cylinder_z(link, (0, 0, bar_local_z + Tap.BAR_SIZE[2] / 2 + 0.001), 0.006, 0.001, cap, collision=False)
         handles.append(link)
     articulation = b.build(name=name, fix_root_link=True)
     links = {link.name: link for link in articulation.links}
@@ -122,7 +122,8 @@ def build_lid(scene, name: str, segments: int = 16):
     for k in range(segments):
         angle = 2 * np.pi * k / segments
         pose = about_z(angle, [r * np.cos(angle), r * np.sin(angle), -half_h + skirt_half_h])
-        add_box(builder, pose, [JAR.skirt_wall / 2, half_width, skirt_half_h], LID_WHITE, density=500.0)
+        add_box(builder, pose, [JAR.skirt_wall, 2 * half_width, JAR.lid_height - JAR.lid_disk], LID_WHITE,
+                density=500.0)
     builder.initial_pose = sapien.Pose(p=[0, 0, half_h])
     return builder.build(name=name)
 
@@ -216,15 +217,16 @@ def build_grill(scene, name: str = "grill"):
     g = GRILL
     builder = scene.create_actor_builder()
     box_bottom = g.top - g.box_depth
-    add_box(builder, (0, 0, (box_bottom + g.top) / 2), (g.half_x, g.half_y, g.box_depth / 2), GRILL_BLACK)
+    add_box(builder, (0, 0, (box_bottom + g.top) / 2), (2 * g.half_x, 2 * g.half_y, g.box_depth), GRILL_BLACK)
     for x in np.linspace(-g.half_x + 0.02, g.half_x - 0.02, 9):    # grate bars, visual only
-        add_box(builder, (x, 0, g.top + 0.001), (0.004, g.half_y - 0.01, 0.001), GRATE_SILVER, collision=False)
+        add_box(builder, (x, 0, g.top + 0.001), (0.008, 2 * g.half_y - 0.02, 0.002), GRATE_SILVER,
+                collision=False)
     for x in (-g.half_x + 0.015, g.half_x - 0.015):
         for y in (-g.half_y + 0.015, g.half_y - 0.015):
-            add_box(builder, (x, y, box_bottom / 2), (0.012, 0.012, box_bottom / 2), GRILL_BLACK)
+            add_box(builder, (x, y, box_bottom / 2), (0.024, 0.024, box_bottom), GRILL_BLACK)
     (y0, y1), shelf_t = g.shelf_y, 0.02
-    add_box(builder, (0, (y0 + y1) / 2, g.top - shelf_t / 2), (g.half_x, (y1 - y0) / 2, shelf_t / 2), SHELF_WOOD)
+    add_box(builder, (0, (y0 + y1) / 2, g.top - shelf_t / 2), (2 * g.half_x, y1 - y0, shelf_t), SHELF_WOOD)
     for x in (-g.half_x + 0.015, g.half_x - 0.015):
-        add_box(builder, (x, y0 + 0.015, (g.top - shelf_t) / 2), (0.012, 0.012, (g.top - shelf_t) / 2), GRILL_BLACK)
+        add_box(builder, (x, y0 + 0.015, (g.top - shelf_t) / 2), (0.024, 0.024, g.top - shelf_t), GRILL_BLACK)
     builder.initial_pose = sapien.Pose()
     return builder.build_kinematic(name=name)

@@ -23,11 +23,11 @@ def add_ring(builder, z0: float, z1: float, inner_radius: float, wall: float, rg
     whose inner faces lie ``inner_radius`` from the axis."""
     r = inner_radius + wall / 2
     half_width = r * np.tan(np.pi / segments) + wall / 2     # neighbours overlap: no gaps
-    half = [wall / 2, half_width, (z1 - z0) / 2]
+    size = [wall, 2 * half_width, z1 - z0]
     for k in range(segments):
         angle = 2 * np.pi * k / segments
         pose = about_z(angle, [r * np.cos(angle), r * np.sin(angle), (z0 + z1) / 2])
-        add_box(builder, pose, half, rgb, density=1000.0)
+        add_box(builder, pose, size, rgb, density=1000.0)
 
 
 # ----- light_bulb_in ---------------------------------------------------------------------------
@@ -189,15 +189,16 @@ def build_safe(scene, name: str = "safe_body"):
     builder = scene.create_actor_builder()
     hx, hy, w = s.depth / 2, s.width / 2, s.wall
     floor_top, top_bottom = s.shelf_tops[0], s.height - 0.02
-    add_box(builder, (0, 0, floor_top / 2), (hx, hy, floor_top / 2), SAFE_RGB)
-    add_box(builder, (0, 0, (top_bottom + s.height) / 2), (hx, hy, (s.height - top_bottom) / 2), SAFE_RGB)
+    add_box(builder, (0, 0, floor_top / 2), (s.depth, s.width, floor_top), SAFE_RGB)
+    add_box(builder, (0, 0, (top_bottom + s.height) / 2), (s.depth, s.width, s.height - top_bottom), SAFE_RGB)
     for y in (-hy + w / 2, hy - w / 2):
-        add_box(builder, (0, y, s.height / 2), (hx, w / 2, s.height / 2), SAFE_RGB)
-    add_box(builder, (hx - w / 2, 0, s.height / 2), (w / 2, hy, s.height / 2), SAFE_RGB)
+        add_box(builder, (0, y, s.height / 2), (s.depth, w, s.height), SAFE_RGB)
+    add_box(builder, (hx - w / 2, 0, s.height / 2), (w, s.width, s.height), SAFE_RGB)
     for top in s.shelf_tops[1:]:
-        add_box(builder, (0, 0, top - s.shelf_thickness / 2), (hx - w, hy - w, s.shelf_thickness / 2), SAFE_RGB)
+        add_box(builder, (0, 0, top - s.shelf_thickness / 2), (s.depth - 2 * w, s.width - 2 * w, s.shelf_thickness),
+                SAFE_RGB)
     door_x = s.front_x - s.door_thickness / 2
-    add_box(builder, (door_x, 2 * hy, s.height / 2), (s.door_thickness / 2, hy, s.height / 2 - 0.005), DOOR_RGB)
+    add_box(builder, (door_x, 2 * hy, s.height / 2), (s.door_thickness, s.width, s.height - 0.01), DOOR_RGB)
     # Swung 180 deg, the door's outer face (with the dial, a disk along x) now faces +x, backwards.
     builder.add_cylinder_visual(sapien.Pose(p=[door_x + s.door_thickness / 2 + 0.004, 2 * hy, s.height / 2]), 0.03,
                                 0.004, material=material(DIAL_RGB))

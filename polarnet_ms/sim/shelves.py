@@ -114,20 +114,19 @@ def build_wine_rack(scene, name: str = "wine_rack"):
     """A kinematic rack: two cross beams, a pair of plates per slot, a back board, two end posts."""
     r = RACK
     builder = scene.create_actor_builder()
-    (x0, x1), half_x = r.x_range, (r.x_range[1] - r.x_range[0]) / 2
+    x0, x1 = r.x_range
     cx = (x0 + x1) / 2
     for y in (r.front_y + 0.015, r.back_y - 0.015):
-        add_box(builder, (cx, y, r.beam_top / 2), (half_x, 0.015, r.beam_top / 2), RACK_WOOD)
-    plate_half = (r.plate / 2, (r.back_y - r.front_y) / 2, (r.plate_top - r.beam_top) / 2)
+        add_box(builder, (cx, y, r.beam_top / 2), (x1 - x0, 0.03, r.beam_top), RACK_WOOD)
+    plate = (r.plate, r.back_y - r.front_y, r.plate_top - r.beam_top)
     for x in r.slot_x:
         for side in (-1, 1):
             add_box(builder, (x + side * (r.half_gap + r.plate / 2), (r.front_y + r.back_y) / 2,
-                              (r.beam_top + r.plate_top) / 2), plate_half, WOOD)
+                              (r.beam_top + r.plate_top) / 2), plate, WOOD)
     top = r.slot_z + BOTTLE.body_radius + 0.01
-    add_box(builder, (cx, r.back_y + 0.005, top / 2), (half_x, 0.005, top / 2), RACK_WOOD)
+    add_box(builder, (cx, r.back_y + 0.005, top / 2), (x1 - x0, 0.01, top), RACK_WOOD)
     for x in (x0 + 0.01, x1 - 0.01):
-        add_box(builder, (x, (r.front_y + r.back_y) / 2, top / 2), (0.01, (r.back_y - r.front_y) / 2, top / 2),
-                RACK_WOOD)
+        add_box(builder, (x, (r.front_y + r.back_y) / 2, top / 2), (0.02, r.back_y - r.front_y, top), RACK_WOOD)
     builder.initial_pose = sapien.Pose()
     return builder.build_kinematic(name=name)
 
@@ -191,7 +190,7 @@ def build_grocery(scene, name: str):
         builder.add_cylinder_visual(pose, w / 2, h / 2, material=material(shape.rgb))
         add_cylinder_z(builder, (0, 0, h + 0.0005), w / 2 - 0.003, 0.0005, LID_GREY, collision=False)
     else:
-        add_box(builder, (0, 0, h / 2), [w / 2, d / 2, h / 2], shape.rgb, density=density, friction=physical)
+        add_box(builder, (0, 0, h / 2), [w, d, h], shape.rgb, density=density, friction=physical)
     if cap_h > 0:
         pose = sapien.Pose(p=[0, 0, h + cap_h / 2]) * ALONG_Z
         builder.add_cylinder_collision(pose, cap_r, cap_h / 2, material=physical, density=density)
@@ -237,18 +236,18 @@ def build_cupboard(scene, name: str = "cupboard"):
     back lip and four legs."""
     c = CUPBOARD
     builder = scene.create_actor_builder()
-    cx, half_d, t = (c.front_x + c.back_x) / 2, c.depth / 2, c.board
-    add_box(builder, (cx, 0, c.shelf_z - t / 2), (half_d, c.half_width, t / 2), CUPBOARD_WOOD)        # shelf
-    box_x, box_half_d = cx + c.recess / 2, half_d - c.recess / 2
-    add_box(builder, (box_x, 0, c.roof_z + t / 2), (box_half_d, c.half_width, t / 2), CUPBOARD_WOOD)  # roof
-    side_half_z = (c.roof_z - c.shelf_z) / 2 + t
+    cx, t = (c.front_x + c.back_x) / 2, c.board
+    add_box(builder, (cx, 0, c.shelf_z - t / 2), (c.depth, 2 * c.half_width, t), CUPBOARD_WOOD)        # shelf
+    box_x = cx + c.recess / 2
+    add_box(builder, (box_x, 0, c.roof_z + t / 2), (c.depth - c.recess, 2 * c.half_width, t), CUPBOARD_WOOD)  # roof
     for y in (-c.half_width + t / 2, c.half_width - t / 2):
-        add_box(builder, (box_x, y, (c.shelf_z + c.roof_z) / 2), (box_half_d, t / 2, side_half_z), CUPBOARD_WOOD)
-    add_box(builder, (c.back_x - t / 2, 0, c.shelf_z + c.back_lip / 2), (t / 2, c.half_width, c.back_lip / 2),
+        add_box(builder, (box_x, y, (c.shelf_z + c.roof_z) / 2), (c.depth - c.recess, t, c.roof_z - c.shelf_z + 2 * t),
+                CUPBOARD_WOOD)
+    add_box(builder, (c.back_x - t / 2, 0, c.shelf_z + c.back_lip / 2), (t, 2 * c.half_width, c.back_lip),
             CUPBOARD_WOOD)
     leg_z = (c.shelf_z - t) / 2
     for x in (c.front_x + 0.015, c.back_x - 0.015):
         for y in (-c.half_width + 0.015, c.half_width - 0.015):
-            add_box(builder, (x, y, leg_z), (0.015, 0.015, leg_z), CUPBOARD_WOOD)
+            add_box(builder, (x, y, leg_z), (0.03, 0.03, c.shelf_z - t), CUPBOARD_WOOD)
     builder.initial_pose = sapien.Pose()
     return builder.build_kinematic(name=name)
