@@ -37,10 +37,11 @@ from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.builders import set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
+from polarnet_ms.sim.hand import TOP_DOWN
 from polarnet_ms.sim.kitchen import JAR, build_jar, build_lid
 from polarnet_ms.sim.poses import about_z, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
+from polarnet_ms.sim.waypoints import Waypoint
 
 LID_AT = np.array([0.043, 0.277, JAR.lid_height / 2])   # lid centre in the task frame
 TWIST = -np.pi / 2                                       # about the jar's z: +90 deg about the downward tool z

@@ -44,10 +44,11 @@ from polarnet_ms.sim.builders import set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, sensor_box
 from polarnet_ms.sim.furniture import PEG, build_peg_base
+from polarnet_ms.sim.hand import TOP_DOWN, carry_held
 from polarnet_ms.sim.poses import nearest_equivalent, raised, task_local, yaw_of, yaw_pose
-from polarnet_ms.sim.shapes import RING, build_square_ring, carry_held
+from polarnet_ms.sim.shapes import RING, build_square_ring
 from polarnet_ms.sim.spawn import SpawnBoundary
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
+from polarnet_ms.sim.waypoints import Waypoint
 
 BASE_Y = -0.075
 BOUNDARY_CENTRE, BOUNDARY_HALF = (0.0, 0.10), (0.20, 0.10)

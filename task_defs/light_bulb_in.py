@@ -50,10 +50,11 @@ from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.builders import set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, sensor_box
+from polarnet_ms.sim.hand import TOP_DOWN
 from polarnet_ms.sim.lamp_and_safe import BULB, HOLDER, LAMP, build_bulb, build_holder, build_lamp
 from polarnet_ms.sim.poses import about_z, task_local
 from polarnet_ms.sim.spawn import SpawnBoundary
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
+from polarnet_ms.sim.waypoints import Waypoint
 
 LAMP_XY = (0.033, 0.002)
 BOUNDARY_CENTRE, BOUNDARY_HALF = (0.0, 0.255), (0.1665, 0.149)

@@ -31,9 +31,10 @@ import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
+from polarnet_ms.sim.hand import TOP_DOWN
 from polarnet_ms.sim.kitchen import GRILL, MEATS, build_grill, build_meat
 from polarnet_ms.sim.poses import about_z
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
+from polarnet_ms.sim.waypoints import Waypoint
 
 OPTIONS = ("chicken", "steak")
 MEAT_Y = {"chicken": 0.08, "steak": -0.07}      # on the grate, task frame

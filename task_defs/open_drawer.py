@@ -16,7 +16,8 @@ import sapien
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import JointMoved
 from polarnet_ms.sim.furniture import build_chest_of_drawers
-from polarnet_ms.sim.waypoints import HORIZONTAL_GRASP, Waypoint
+from polarnet_ms.sim.hand import HORIZONTAL_GRASP
+from polarnet_ms.sim.waypoints import Waypoint
 
 OPTIONS = ("bottom", "middle", "top")
 

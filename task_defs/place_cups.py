@@ -52,9 +52,10 @@ import sapien
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import AnyOf, ConditionSet, DetectedIn, NothingGrasped, Volume
 from polarnet_ms.sim.cups import MUG, MUG_TREE, build_mug, build_mug_tree
-from polarnet_ms.sim.poses import about_y, pose_in_hand, raised, task_local, yaw_of, yaw_pose
+from polarnet_ms.sim.hand import TOP_DOWN, pose_in_hand
+from polarnet_ms.sim.poses import about_y, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
+from polarnet_ms.sim.waypoints import Waypoint
 
 TREE_AT, TREE_YAW = (0.03, -0.149), np.deg2rad(49.0)
 BOUNDARY = ((-0.025, 0.22), (0.238, 0.157))          # (centre, half size), task frame

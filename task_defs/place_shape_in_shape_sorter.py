@@ -55,11 +55,12 @@ import numpy as np
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import DetectedIn, sensor_box
 from polarnet_ms.sim.furniture import SORTER, build_shape_sorter
+from polarnet_ms.sim.hand import TOP_DOWN, carry_held, grasping
 from polarnet_ms.sim.polygons import offset_polygon, placed
-from polarnet_ms.sim.poses import grasping, nearest_equivalent, raised, task_local, yaw_of, yaw_pose
-from polarnet_ms.sim.shapes import SORTER_SHAPES, build_sorter_shape, carry_held
+from polarnet_ms.sim.poses import nearest_equivalent, raised, task_local, yaw_of, yaw_pose
+from polarnet_ms.sim.shapes import SORTER_SHAPES, build_sorter_shape
 from polarnet_ms.sim.spawn import BoundaryError, SpawnBoundary
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
+from polarnet_ms.sim.waypoints import Waypoint
 
 OPTIONS = ("cube", "cylinder", "triangular prism", "star", "moon")
 SORTER_AT = np.array([0.0, -0.15])

@@ -41,7 +41,8 @@ import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
-from polarnet_ms.sim.poses import about_x, grasping, pose_from_matrix, task_local, yaw_of
+from polarnet_ms.sim.hand import grasping
+from polarnet_ms.sim.poses import about_x, pose_from_matrix, task_local, yaw_of
 from polarnet_ms.sim.shelves import BOTTLE, RACK, build_wine_bottle, build_wine_rack
 from polarnet_ms.sim.waypoints import Waypoint
 

@@ -27,9 +27,10 @@ from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.builders import Button, build_button, set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, JointMoved
+from polarnet_ms.sim.hand import FINGERTIP_BEYOND_TCP, TOP_DOWN
 from polarnet_ms.sim.poses import about_z, task_local
 from polarnet_ms.sim.spawn import SpawnBoundary
-from polarnet_ms.sim.waypoints import FINGERTIP_BEYOND_TCP, TOP_DOWN, Waypoint
+from polarnet_ms.sim.waypoints import Waypoint
 
 BUTTON_COLORS = [c for c in COLORS if c[0] not in ("red", "lime")]
 PERMUTATIONS = list(itertools.permutations(range(len(BUTTON_COLORS)), 3))

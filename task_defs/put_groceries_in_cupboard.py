@@ -52,10 +52,11 @@ import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, sensor_box
-from polarnet_ms.sim.poses import pose_in_hand, raised, task_local, yaw_of, yaw_pose
+from polarnet_ms.sim.hand import TOP_DOWN, pose_in_hand
+from polarnet_ms.sim.poses import raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.shelves import CUPBOARD, GROCERIES, build_cupboard, build_grocery
 from polarnet_ms.sim.spawn import BoundaryError, SpawnBoundary
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
+from polarnet_ms.sim.waypoints import Waypoint
 
 GROCERY_NAMES = tuple(GROCERIES)
 SPAWN_CENTRE, SPAWN_HALF = (-0.145, 0.0), (0.115, 0.36)

@@ -29,9 +29,10 @@ import sapien
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import DetectedIn, Volume
 from polarnet_ms.sim.furniture import build_chest_of_drawers
+from polarnet_ms.sim.hand import HORIZONTAL_GRASP, TOP_DOWN
 from polarnet_ms.sim.kitchen import build_box_item
 from polarnet_ms.sim.poses import yaw_pose
-from polarnet_ms.sim.waypoints import HORIZONTAL_GRASP, TOP_DOWN, Waypoint
+from polarnet_ms.sim.waypoints import Waypoint
 from task_defs.open_drawer import OPTIONS
 
 CHEST_AT = sapien.Pose(p=[0.025, -0.175, 0.0])   # chest root in the task frame

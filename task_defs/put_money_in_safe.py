@@ -47,6 +47,7 @@ import sapien
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.blocks import build_gripped_bar
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
+from polarnet_ms.sim.hand import pitched_grasp
 from polarnet_ms.sim.lamp_and_safe import (
     MONEY_FRICTION,
     MONEY_MASS,
@@ -55,7 +56,6 @@ from polarnet_ms.sim.lamp_and_safe import (
     MONEY_SOLVER_ITERATIONS,
     SAFE,
     build_safe,
-    pitched_grasp,
 )
 from polarnet_ms.sim.poses import about_z, task_local, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary

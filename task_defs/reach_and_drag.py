@@ -52,7 +52,8 @@ from polarnet_ms.sim.blocks import build_cube, build_gripped_bar, build_square
 from polarnet_ms.sim.builders import set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import DetectedIn, sensor_box
-from polarnet_ms.sim.poses import about_y, grasping, pose_from_matrix, pose_in_hand, task_local
+from polarnet_ms.sim.hand import grasping, pose_in_hand
+from polarnet_ms.sim.poses import about_y, pose_from_matrix, task_local
 from polarnet_ms.sim.waypoints import Waypoint
 
 CUBE_EDGE, CUBE_MASS, CUBE_RGB = 0.08, 0.512, (0.85, 0.85, 1.0)

@@ -34,8 +34,9 @@ import sapien
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.blocks import build_cube, build_square
 from polarnet_ms.sim.conditions import DetectedIn, sensor_box
+from polarnet_ms.sim.hand import FINGERTIP_BEYOND_TCP, TOP_DOWN
 from polarnet_ms.sim.poses import task_local
-from polarnet_ms.sim.waypoints import FINGERTIP_BEYOND_TCP, TOP_DOWN, Waypoint
+from polarnet_ms.sim.waypoints import Waypoint
 
 BLOCK_EDGE, BLOCK_MASS, BLOCK_XY = 0.05625, 0.356, (0.025, -0.025)
 TARGET_EDGE = 0.10

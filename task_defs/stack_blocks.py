@@ -43,9 +43,10 @@ from polarnet_ms.sim.blocks import build_cube
 from polarnet_ms.sim.builders import build_box, set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, DetectedSeveral, NothingGrasped, sensor_box
+from polarnet_ms.sim.hand import TOP_DOWN
 from polarnet_ms.sim.poses import nearest_equivalent, raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.spawn import BoundaryError, SpawnBoundary
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
+from polarnet_ms.sim.waypoints import Waypoint
 
 BLOCK_EDGE, BLOCK_MASS = 0.05, 0.125
 N_TARGETS = N_DISTRACTORS = 4

@@ -46,9 +46,10 @@ from polarnet_ms.sim.builders import set_color
 from polarnet_ms.sim.colors import COLORS
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
 from polarnet_ms.sim.cups import CUP, build_cup
-from polarnet_ms.sim.poses import grasping, hand_and_object, raised, task_local, yaw_of, yaw_pose
+from polarnet_ms.sim.hand import TOP_DOWN, grasping, hand_and_object
+from polarnet_ms.sim.poses import raised, task_local, yaw_of, yaw_pose
 from polarnet_ms.sim.spawn import SpawnBoundary
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
+from polarnet_ms.sim.waypoints import Waypoint
 
 BOUNDARY = ((0.0, 0.0), (0.20, 0.30))    # (centre, half size), task frame
 MIN_DISTANCE = 0.05

@@ -51,7 +51,8 @@ import sapien
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.builders import add_box, build_box
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, sensor_box
-from polarnet_ms.sim.poses import about_x, pose_from_matrix, pose_in_hand, task_local
+from polarnet_ms.sim.hand import pose_in_hand
+from polarnet_ms.sim.poses import about_x, pose_from_matrix, task_local
 from polarnet_ms.sim.waypoints import Waypoint
 
 DIRT_EDGE, DIRT_MASS, DIRT_RGB, DIRT_DROP_Z = 0.01, 0.002, (0.46, 0.31, 0.31), 0.025

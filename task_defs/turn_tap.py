@@ -29,9 +29,10 @@ import numpy as np
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import JointMoved
+from polarnet_ms.sim.hand import TOP_DOWN
 from polarnet_ms.sim.kitchen import Tap, build_tap
 from polarnet_ms.sim.poses import about_z
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
+from polarnet_ms.sim.waypoints import Waypoint
 
 OPTIONS = ("left", "right")
 TURN = (np.deg2rad(105), -np.deg2rad(105))   # hand rotation about the tap's z per side (rad)

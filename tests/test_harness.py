@@ -10,7 +10,8 @@ from eval import harness
 from eval.agents import Action, ExpertAgent, NoopAgent, action_from_policy
 from polarnet_ms.planning.executor import ArmExecutor, PlanningError, planner_rng
 from polarnet_ms.planning.timing import TimingError
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
+from polarnet_ms.sim.hand import TOP_DOWN
+from polarnet_ms.sim.waypoints import Waypoint
 
 
 def _deviation_from_segment(executor, path, a, b) -> float:

@@ -9,7 +9,7 @@ from polarnet_ms.planning.kinematics import ARM_DOF, PandaKinematics
 from polarnet_ms.planning.planners import cartesian_line, joint_line, rrt_connect, shortcut
 from polarnet_ms.planning.timing import PANDA_ACCELERATION_LIMITS, PANDA_VELOCITY_LIMITS, time_parameterize
 from polarnet_ms.sim.base_env import REST_QPOS
-from polarnet_ms.sim.waypoints import TOP_DOWN
+from polarnet_ms.sim.hand import TOP_DOWN
 
 
 @pytest.fixture()

@@ -9,7 +9,8 @@ import pytest
 import sapien
 from conftest import assert_rigid_in_anchor_frames
 
-from polarnet_ms.sim.lamp_and_safe import BULB, HOLDER, LAMP, MONEY_SIZE, SAFE, pitched_grasp
+from polarnet_ms.sim.hand import pitched_grasp
+from polarnet_ms.sim.lamp_and_safe import BULB, HOLDER, LAMP, MONEY_SIZE, SAFE
 from polarnet_ms.sim.poses import task_local
 from task_defs.light_bulb_in import LAMP_XY, SENSOR_HEIGHT, SENSOR_Z0, LightBulbIn
 from task_defs.put_money_in_safe import PutMoneyInSafe

@@ -17,7 +17,8 @@ import sapien
 from polarnet_ms.coal_shapes import body_shapes, coal_box, coal_cylinder, coal_transform
 from polarnet_ms.maniskill_structs import rigid_body
 
-from .poses import grasping, task_local
+from .hand import grasping
+from .poses import task_local
 
 
 class Condition:

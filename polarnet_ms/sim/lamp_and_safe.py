@@ -204,20 +204,3 @@ def build_safe(scene, name: str = "safe_body"):
                                 0.004, material=material(DIAL_RGB))
     builder.initial_pose = sapien.Pose()
     return builder.build_kinematic(name=name)
-
-
-def pitched_grasp(tcp, along, pitch: float, tool_x_up: bool = True) -> sapien.Pose:
-    """A TCP pose at ``tcp`` approaching along the horizontal direction of ``along`` (3,), tilted
-    ``pitch`` rad below horizontal, the fingers closing horizontally across it; of the two rolls by
-    pi about the approach, the one with the tool x axis upward (``tool_x_up``) or downward. The same
-    roll keeps a flat object held this way flat wherever it is carried."""
-    heading = np.array([along[0], along[1], 0.0]) / np.linalg.norm(along[:2])
-    approach = np.cos(pitch) * heading - np.array([0.0, 0.0, np.sin(pitch)])
-    closing = np.array([-heading[1], heading[0], 0.0])
-    tool_x = np.cross(closing, approach)
-    if (tool_x[2] > 0) != tool_x_up:
-        closing, tool_x = -closing, -tool_x
-    frame = np.eye(4)
-    frame[:3, :3] = np.column_stack([tool_x, closing, approach])
-    frame[:3, 3] = tcp
-    return sapien.Pose(frame)

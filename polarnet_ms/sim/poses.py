@@ -71,24 +71,3 @@ def yaw_of(pose: sapien.Pose) -> float:
 def nearest_equivalent(yaw: float, reference: float, period: float = np.pi / 2) -> float:
     """The yaw equal to ``yaw`` modulo ``period`` closest to ``reference``."""
     return reference + (yaw - reference + period / 2) % period - period / 2
-
-
-# ----- an object in the hand --------------------------------------------------------------------
-def grasping(agent, actor) -> bool:
-    """Whether ``agent``'s gripper holds ``actor`` now."""
-    return bool(agent.is_grasping(actor)[0])
-
-
-def hand_and_object(agent, actor, grasp: sapien.Pose, grasped_at: sapien.Pose | None = None):
-    """(TCP pose, ``actor``'s pose), both world: measured while ``actor`` is held; otherwise (the
-    reset's reachability check, before the grasp) the planned ``grasp`` and the actor at
-    ``grasped_at`` (default: where it is now)."""
-    if grasping(agent, actor):
-        return agent.tcp.pose.sp, actor.pose.sp
-    return grasp, actor.pose.sp if grasped_at is None else grasped_at
-
-
-def pose_in_hand(agent, actor, grasp: sapien.Pose) -> sapien.Pose:
-    """``actor``'s pose in the TCP frame: measured while held, else as ``grasp`` would hold it."""
-    tcp, pose = hand_and_object(agent, actor, grasp)
-    return tcp.inv() * pose

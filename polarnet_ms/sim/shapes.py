@@ -17,8 +17,6 @@ import sapien
 
 from .builders import add_box, add_region, geometry_key, with_solver_iterations
 from .polygons import clipped, crescent_polygon, regular_polygon, star_polygon
-from .poses import hand_and_object, yaw_of, yaw_pose
-from .waypoints import TOP_DOWN
 
 PAD_HALF_WIDTH = 0.008   # the Panda finger pads are 1.75 cm wide
 
@@ -107,22 +105,3 @@ def build_square_ring(scene, name: str, ring: SquareRing = RING, mass: float = 0
                 density=density)
     builder.initial_pose = sapien.Pose(p=[0, 0, ring.height / 2])
     return with_solver_iterations(builder.build(name=name), GRIPPED_SOLVER_ITERATIONS)
-
-
-# ----- carrying -----------------------------------------------------------------------------------
-def carry_pose(hand: sapien.Pose, held: sapien.Pose, xyz, yaw: float) -> sapien.Pose:
-    """The top-down TCP pose that puts an object held with the hand at ``hand`` and the object
-    at ``held`` (both world) at world ``xyz`` (its frame) and yaw ``yaw``: the object's offset,
-    height and turn in the hand are kept."""
-    turn = yaw - yaw_of(held)
-    c, s = np.cos(turn), np.sin(turn)
-    offset = np.array([[c, -s], [s, c]]) @ (np.asarray(hand.p[:2]) - np.asarray(held.p[:2]))
-    tcp = np.asarray(xyz, dtype=np.float64) + [*offset, hand.p[2] - held.p[2]]
-    return yaw_pose(tcp, yaw_of(hand) + turn) * TOP_DOWN
-
-
-def carry_held(agent, actor, grasp: sapien.Pose, grasped_at: sapien.Pose, xyz, yaw: float) -> sapien.Pose:
-    """:func:`carry_pose` for ``actor`` in ``agent``'s hand: from their poses now while it is held,
-    else (the reset's reachability check, before the grasp) from the planned ``grasp`` of the
-    actor at ``grasped_at``."""
-    return carry_pose(*hand_and_object(agent, actor, grasp, grasped_at), xyz, yaw)

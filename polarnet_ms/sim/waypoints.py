@@ -4,16 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import sapien
-
-from .poses import about_x
-
-# TCP orientations (SAPIEN wxyz). The Panda TCP frame: +z is the approach axis, the fingers
-# close along +-y.
-TOP_DOWN = sapien.Pose(q=[0.0, 1.0, 0.0, 0.0])  # approach straight down (-z world), fingers along world y
-# Horizontal grasp of a bar along x: approach along -y, fingers closing along z (+90 deg about x).
-HORIZONTAL_GRASP = about_x(np.pi / 2)
 
 
 @dataclass(frozen=True)
@@ -34,7 +25,3 @@ class Waypoint:
     linear: bool = False
     name: str = ""
     anchor: str = ""
-
-
-# The Panda fingertips reach 9.5 mm beyond ManiSkill's TCP (panda_hand_tcp) along the approach axis.
-FINGERTIP_BEYOND_TCP = 0.0095
