@@ -31,10 +31,11 @@ import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import ConditionSet, DetectedIn, NothingGrasped, Volume
+from polarnet_ms.sim.hand import TOP_DOWN
 from polarnet_ms.sim.kitchen import GRILL, MEATS, build_grill, build_meat
 from polarnet_ms.sim.poses import about_z
 from polarnet_ms.sim.variations import Variations
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
+from polarnet_ms.sim.waypoints import Waypoint
 
 OPTIONS = ("chicken", "steak")
 TEMPLATES = ("take the {meat} off the grill", "pick up the {meat} and place it next to the grill",

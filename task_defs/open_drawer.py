@@ -14,10 +14,11 @@ import numpy as np
 import sapien
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
-from polarnet_ms.sim.builders import build_chest_of_drawers
 from polarnet_ms.sim.conditions import JointMoved
+from polarnet_ms.sim.furniture import build_chest_of_drawers
+from polarnet_ms.sim.hand import HORIZONTAL_GRASP
 from polarnet_ms.sim.variations import Variations
-from polarnet_ms.sim.waypoints import HORIZONTAL_GRASP, Waypoint
+from polarnet_ms.sim.waypoints import Waypoint
 
 OPTIONS = ("bottom", "middle", "top")  # the chest's drawers (joints) 0, 1, 2
 TEMPLATES = ("open the {drawer} drawer", "grip the {drawer} handle and pull the {drawer} drawer open",

@@ -29,10 +29,11 @@ import numpy as np
 
 from polarnet_ms.sim.base_env import RLBenchEnv, register_task
 from polarnet_ms.sim.conditions import JointMoved
+from polarnet_ms.sim.hand import TOP_DOWN
 from polarnet_ms.sim.kitchen import Tap, build_tap
 from polarnet_ms.sim.poses import about_z
 from polarnet_ms.sim.variations import Variations
-from polarnet_ms.sim.waypoints import TOP_DOWN, Waypoint
+from polarnet_ms.sim.waypoints import Waypoint
 
 OPTIONS = ("left", "right")  # the tap's handles (joints) 0, 1
 TEMPLATES = ("turn {side} tap", "rotate the {side} tap", "grasp the {side} tap and turn it")
