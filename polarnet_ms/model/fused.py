@@ -46,6 +46,19 @@ def _block_centres(k: int, c: int, dtype: torch.dtype) -> int:
     return max(1, BLOCK_BYTES // (k * c * item))
 
 
+def _relu_backward(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """``grad`` zeroed in place where the ReLU's output ``out`` is 0, in one pass (a bool mask and
+    masked_fill_ take ~7x longer on CPU)."""
+    return torch.ops.aten.threshold_backward.grad_input(grad, out, 0, grad_input=grad)
+
+
+def _bn_backward_affine(a, m1, m2, mean, inv) -> tuple[torch.Tensor, torch.Tensor]:
+    """Training BatchNorm's input gradient a (dz - m1 - (x - mean) inv m2) written as a dz + p x + q: -> (p, q),
+    each (C,)."""
+    p = -a * m2 * inv
+    return p, -a * m1 - p * mean
+
+
 class _Moments:
     """Per-channel mean and biased variance of rows added block by block, summed about the first block's
     mean (so that E[x^2] - E[x]^2 does not cancel), in ``sd``."""
@@ -56,10 +69,9 @@ class _Moments:
         self.sd, self.shift, self.n = sd, None, 0
 
     def add(self, x: torch.Tensor) -> None:
-        d = x.to(self.sd)
         if self.shift is None:
-            self.shift = d.mean(0)
-        d = d - self.shift
+            self.shift = x.to(self.sd).mean(0)
+        d = torch.sub(x, self.shift)                                    # in sd (type promotion), one pass
         self.s1 += d.sum(0)
         self.s2 += d.square_().sum(0)
         self.n += x.shape[0]
@@ -158,12 +170,14 @@ class _SAChain(torch.autograd.Function):
                 h1 = torch.index_select(pf_, 0, gidx[a:b])
                 return torch.addmm(h1, dp_[a:b], wdp_t, out=h1)  # (addmm_ escapes the FLOP counter)
 
-            # the tail: dy' = u + c0t + c1t (y' - mean'), then dW1' and dh; dz0 = dh through the ReLU
+            # the tail: dy' = u + c0t + c1t (y' - mean') = u + k0t + c1t y', formed in place in y'; then dW1' and
+            # dh; dz0 = dh through the ReLU. Each BatchNorm backward below, dx = a (dz - m1 - x_hat m2), is one
+            # affine map of (x, dz) per channel as well: two addcmuls, their per-channel factors in ``sd``.
             ga = g * gt.abs().to(sd)
-            c1t = (-(ga * y_hat).sum(0) / rk * invt * invt).to(dt)
-            c0t = (-ga.sum(0) / rk * invt).to(dt)
+            c1t = -(ga * y_hat).sum(0) / rk * invt * invt
+            c0t = -ga.sum(0) / rk * invt
+            k0t, c1t = (c0t - c1t * meant).to(dt), c1t.to(dt)
             u = ga * invt
-            meantd = meant.to(dt)
             dw1 = torch.zeros(c, mid, dtype=sd, device=dev)
             dz = torch.empty(rk, mid, dtype=dt, device=dev)
             s0, s0x = torch.zeros(mid, dtype=sd, device=dev), torch.zeros(mid, dtype=sd, device=dev)
@@ -172,40 +186,36 @@ class _SAChain(torch.autograd.Function):
                 yb = y[a:b]
                 yv = yb.view(-1, k, c)
                 hit = yv == ymax[a // k:b // k].unsqueeze(1)                            # ties share, as amax
-                share = (u[a // k:b // k] / hit.sum(1)).to(dt).unsqueeze(1)
-                torch.addcmul(c0t, yb.sub_(meantd), c1t, out=yb)
-                yv.add_(hit * share)
+                ties = hit.view(torch.uint8).sum(1, dtype=torch.uint8)                  # K <= 255
+                share = (u[a // k:b // k] / ties).to(dt).unsqueeze(1)
+                torch.addcmul(k0t, yb, c1t, out=yb)
+                yv.addcmul_(hit, share)
                 dw1 += torch.mm(yb.t(), h).to(sd)
-                dzb = torch.mm(yb, w1d, out=dz[a:b]).masked_fill_(h <= 0, 0)
-                xh = (y0[a:b].to(sd) - mean0) * inv0
-                d = dzb.to(sd)
-                s0 += d.sum(0)
-                s0x += (d * xh).sum(0)
+                dzb = _relu_backward(torch.mm(yb, w1d, out=dz[a:b]), h)
+                s0 += dzb.sum(0, dtype=sd)
+                s0x += torch.sub(y0[a:b], mean0).mul_(dzb).sum(0)
+            s0x *= inv0
             dg0, db0 = s0x, s0
-            m1, m2 = s0 / rk, s0x / rk
             # BN0 and W0: dy0 = a0 (dz0 - m1 - x0_hat m2); dW0 = dy0^T z1; dz1 = dy0 W0 through the ReLU
+            dy0_y, dy0_c = _bn_backward_affine(a0, s0 / rk, s0x / rk, mean0, inv0)
             dw0 = torch.zeros(mid, mid, dtype=sd, device=dev)
             s1, s1x = torch.zeros(mid, dtype=sd, device=dev), torch.zeros(mid, dtype=sd, device=dev)
             for a, b in blocks:
-                xh = (y0[a:b].to(sd) - mean0) * inv0
-                dy0 = ((dz[a:b].to(sd) - m1 - xh * m2) * a0).to(dt)
+                dy0 = torch.addcmul(dy0_c, y0[a:b], dy0_y).addcmul_(dz[a:b], a0).to(dt)
                 h1 = first(a, b)
                 z1 = torch.addcmul(c1d, h1, a1d).relu_()
                 dw0 += torch.mm(dy0.t(), z1).to(sd)
-                dz1 = torch.mm(dy0, w0d).masked_fill_(z1 <= 0, 0)
-                dz[a:b] = dz1
-                xh1 = (h1.to(sd) - mean1) * inv1
-                d = dz1.to(sd)
-                s1 += d.sum(0)
-                s1x += (d * xh1).sum(0)
+                dz1 = _relu_backward(torch.mm(dy0, w0d, out=dz[a:b]), z1)
+                s1 += dz1.sum(0, dtype=sd)
+                s1x += h1.to(sd).sub_(mean1).mul_(dz1).sum(0)                          # h1 is not used again
+            s1x *= inv1
             dg1, db1 = s1x, s1
-            m1, m2 = s1 / rk, s1x / rk
             # BN1 and the first conv: dh1 = a1 (dz1 - m1 - x1_hat m2) -> pf rows (scatter-add), W_dp
+            dh1_h, dh1_c = _bn_backward_affine(a1, s1 / rk, s1x / rk, mean1, inv1)
             dpf = torch.zeros(pf_.shape, dtype=sd, device=dev)
             dwdp = torch.zeros(mid, 3, dtype=sd, device=dev)
             for a, b in blocks:
-                xh1 = (first(a, b).to(sd) - mean1) * inv1
-                dh1 = (dz[a:b].to(sd) - m1 - xh1 * m2) * a1
+                dh1 = torch.addcmul(dh1_c, first(a, b), dh1_h).addcmul_(dz[a:b], a1)
                 dpf.index_add_(0, gidx[a:b], dh1)
                 dwdp += torch.mm(dh1.t(), dp_[a:b].to(sd))
             dgt = (g * y_hat).sum(0) * sign.to(sd)
