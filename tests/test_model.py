@@ -9,7 +9,7 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from polarnet_ms.model import build_polarnet
+from polarnet_ms.model import build_polarnet, geometry
 from polarnet_ms.model.geometry import (
     Geometry,
     _torch_geometry,
@@ -44,7 +44,9 @@ def test_fps_matches_brute_force():
     assert len(set(idx[0].tolist())) == 50
 
 
-def test_ball_query_matches_brute_force():
+@pytest.mark.parametrize("dense_pairs", [0, 1 << 19])   # the KD-tree path, all distances
+def test_ball_query_matches_brute_force(dense_pairs, monkeypatch):
+    monkeypatch.setattr(geometry, "DENSE_PAIRS", dense_pairs)
     g = torch.Generator().manual_seed(1)
     pos, r, k = torch.rand(2, 300, 3, generator=g), 0.15, 8
     centers = pos[:, :40]

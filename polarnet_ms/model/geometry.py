@@ -54,13 +54,24 @@ def fps_numpy(p: np.ndarray, m: int) -> np.ndarray:
     return fpsample.fps_sampling(np.ascontiguousarray(p, dtype=np.float32), m, start_idx=0).astype(np.int64)
 
 
+DENSE_PAIRS = 1 << 19   # up to this many (centre, point) pairs the ball query takes all distances (~3x faster)
+
+
 def ball_query_numpy(points: np.ndarray, centres: np.ndarray, radius: float, k: int) -> np.ndarray:
-    """points (N, 3), centres (M, 3) -> (M, k) int64: the first k points in index order inside the ball."""
-    pairs = cKDTree(centres).sparse_distance_matrix(cKDTree(points), radius, output_type="ndarray")
-    d2 = ((points[pairs["j"]] - centres[pairs["i"]]) ** 2).sum(1)    # in the input dtype, as the brute-force rule
-    pairs = pairs[d2 < radius * radius]
-    order = np.lexsort((pairs["j"], pairs["i"]))                     # by centre, then point index
-    i, j = pairs["i"][order], pairs["j"][order]
+    """points (N, 3), centres (M, 3) -> (M, k) int64: the first k points in index order inside the ball.
+    Squared distances in the input dtype, as the brute-force rule: all M x N of them for small levels, a
+    KD-tree's candidate pairs for the first (where few points fall in each ball)."""
+    if len(centres) * len(points) <= DENSE_PAIRS:
+        d2 = (centres[:, None, 0] - points[None, :, 0]) ** 2
+        d2 += (centres[:, None, 1] - points[None, :, 1]) ** 2
+        d2 += (centres[:, None, 2] - points[None, :, 2]) ** 2
+        i, j = np.nonzero(d2 < radius * radius)                          # row-major: by centre, then point
+    else:
+        pairs = cKDTree(centres).sparse_distance_matrix(cKDTree(points), radius, output_type="ndarray")
+        d2 = ((points[pairs["j"]] - centres[pairs["i"]]) ** 2).sum(1)
+        pairs = pairs[d2 < radius * radius]
+        order = np.lexsort((pairs["j"], pairs["i"]))                     # by centre, then point index
+        i, j = pairs["i"][order], pairs["j"][order]
     starts = np.searchsorted(i, np.arange(len(centres)))
     rank = np.arange(len(i)) - starts[i]                             # position of the hit in its row
     keep = rank < k
