@@ -275,3 +275,22 @@ def test_rotation_bins_head_learns_like_the_quaternion_head():
         opt.step()
         losses.append(parts["rot"])
     assert losses[-1] < 0.8 * losses[0], losses
+
+
+def test_local_rotation_head_reads_the_features_under_the_heatmap():
+    """``rotation_local``: the rotation depends on the decoder features where the heatmap points, and the
+    rotation loss does not move the heatmap (its weights are detached): the position head's weights get no
+    gradient from the rotation alone."""
+    torch.manual_seed(0)
+    model = build_polarnet(width=8, num_layers=1, rotation_local=True).train()
+    assert model.rotation.mlp[0].in_features == 24 * 8 + 8
+    args = inputs(b=2, n=256)
+    out = model(*args)
+    out["quat"].sum().backward()
+    assert model.position.out[1].weight.grad is None or not model.position.out[1].weight.grad.any()
+    assert model.decoder.stages[0].mlp[1].linear.weight.grad.abs().sum() > 0   # f0's features get it
+    model.eval()
+    with torch.no_grad():
+        base = model(*args)["quat"]
+        model.rotation.mlp[0].weight[:, 24 * 8:] = 0                            # no local columns
+        assert not torch.allclose(model(*args)["quat"], base)

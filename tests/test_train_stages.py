@@ -14,7 +14,7 @@ from polarnet_ms.data.dataset import DemoDataset
 from polarnet_ms.data.pointcloud import PointCloudConfig
 from polarnet_ms.export import export
 from polarnet_ms.model.polarnet import PolarNetConfig
-from polarnet_ms.training.checkpoints import HEAD_OUTPUT_LAYER, init_weights, resumed_config
+from polarnet_ms.training.checkpoints import HEAD_INPUT_LAYER, HEAD_OUTPUT_LAYER, init_weights, resumed_config
 from polarnet_ms.training.config import REWARM_STEPS, TrainConfig, TrainError
 from polarnet_ms.training.optim import lr_factor
 
@@ -106,3 +106,25 @@ def test_init_across_heads_copies_the_rows_that_mean_the_same():
     with pytest.raises(TrainError, match="another model config"):
         init_weights(PolarNet(PolarNetConfig(**{**base, "width": 8})), ck, "old.pt",
                            asdict(PolarNetConfig(**{**base, "width": 8})), "minilm")
+
+
+def test_init_into_the_local_rotation_head_copies_the_pooled_columns():
+    """A paper-head checkpoint starts a run with ``rotation_local``: the head's first layer keeps the pooled
+    features' columns and initialises the local feature's; everything else is copied."""
+    from polarnet_ms.model.polarnet import PolarNet
+
+    base = dict(in_channels=10, width=16, num_layers=1, text_dim=384)
+    torch.manual_seed(0)
+    old = PolarNet(PolarNetConfig(**base))
+    torch.manual_seed(1)
+    new_cfg = PolarNetConfig(**base, rotation_local=True)
+    new = PolarNet(new_cfg)
+    fresh = {k: v.clone() for k, v in new.state_dict().items()}
+    ck = {"model": old.state_dict(), "model_config": asdict(old.cfg), "text_encoder": {"name": "minilm"}}
+    init_weights(new, ck, "old.pt", asdict(new_cfg), "minilm")
+    got, src = new.state_dict(), old.state_dict()
+    first = f"{HEAD_INPUT_LAYER}.weight"
+    assert all(torch.equal(got[k], src[k]) for k in src if k != first)
+    assert got[first].shape == (192, 24 * 16 + 16)
+    assert torch.equal(got[first][:, :384], src[first])
+    assert torch.equal(got[first][:, 384:], fresh[first][:, 384:])

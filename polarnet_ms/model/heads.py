@@ -8,6 +8,7 @@ The same MLP can also predict PerAct's ignore-collisions flag, a logit trained l
 
 from __future__ import annotations
 
+import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
@@ -35,14 +36,17 @@ class RotationOpenHead(nn.Module):
 
     ``rotation_bins`` 0: a quaternion regressed directly (the paper). n > 0: each Euler angle classified
     into n bins (``polarnet_ms.model.rotation``), trained with cross-entropy; the quaternion returned is
-    that of the most likely bins' centres.
+    that of the most likely bins' centres. ``local_width`` > 0: the MLP also reads a (B, local_width)
+    feature beside the max-pooled one (PolarNet's ``rotation_local`` option: the decoder features at the
+    predicted position).
     """
 
-    def __init__(self, c_in: int, dropout: float = 0.0, collision: bool = False, rotation_bins: int = 0):
+    def __init__(self, c_in: int, dropout: float = 0.0, collision: bool = False, rotation_bins: int = 0,
+                 local_width: int = 0):
         super().__init__()
         self.bins = rotation_bins
         self.rot_dim = 3 * rotation_bins if rotation_bins else 4
-        self.mlp = nn.Sequential(nn.Linear(c_in, c_in // 2), nn.LeakyReLU(0.02), nn.Dropout(dropout),
+        self.mlp = nn.Sequential(nn.Linear(c_in + local_width, c_in // 2), nn.LeakyReLU(0.02), nn.Dropout(dropout),
                                  nn.Linear(c_in // 2, self.rot_dim + (2 if collision else 1)))
 
     @staticmethod
@@ -52,10 +56,11 @@ class RotationOpenHead(nn.Module):
         rows = {"rotation": slice(0, r), "open": slice(r, r + 1)}
         return {**rows, "collision": slice(r + 1, r + 2)} if collision else rows
 
-    def forward(self, fused) -> dict:
-        # fused (B, M, 24w) -> quat (B, 4) xyzw unit norm, open_logit (B,), [collision_logit (B,)],
-        # [rot_logits (B, 3, bins)]
-        out = self.mlp(fused.amax(dim=1))                                   # (B, rot_dim + 1 or 2)
+    def forward(self, fused, local=None) -> dict:
+        # fused (B, M, 24w), local (B, local_width) or None -> quat (B, 4) xyzw unit norm, open_logit (B,),
+        # [collision_logit (B,)], [rot_logits (B, 3, bins)]
+        pooled = fused.amax(dim=1)                                          # (B, 24w)
+        out = self.mlp(pooled if local is None else torch.cat([pooled, local.to(pooled.dtype)], dim=-1))
         r = self.rot_dim
         heads = {"open_logit": out[:, r]}
         if out.shape[1] > r + 1:

@@ -4,6 +4,7 @@
                                           └─► Fusion(f4, p4, step, gripper state, text) ─► ctx (B, M, 8w)
     fused = [f4 ‖ ctx] (B, M, 24w) ──4 FP──► f0' (B, N, w) ──► PositionHead ─► xyz (world m)
     fused ──max over M──► RotationOpenHead ─► quaternion xyzw, open logit (, ignore-collisions logit)
+    (option rotation_local, not in the paper: the head also reads f0' weighted by the position heatmap)
 
 Features are channels-last throughout. Input channels 0..2 are the normalised positions ((xyz - center) / radius);
 the other channels are the
@@ -38,6 +39,7 @@ class PolarNetConfig:
     dropout: float = 0.0       # head dropout (MODEL.dropout)
     collision_head: bool = True  # also predict PerAct's ignore-collisions flag (not in the paper's head)
     rotation_bins: int = 0     # 0: regress a quaternion (the paper); n: classify Euler angles in n bins
+    rotation_local: bool = False  # also read rotation/open from the decoder features under the heatmap
 
     @classmethod
     def from_dict(cls, d: dict) -> "PolarNetConfig":
@@ -54,7 +56,8 @@ class PolarNet(nn.Module):
         self.fusion = Fusion(16 * w, 8 * w, cfg.text_dim, cfg.num_layers, cfg.nhead, cfg.max_steps)
         self.decoder = PointNextDecoder([w, 2 * w, 4 * w, 8 * w, 24 * w])
         self.position = PositionHead(w, cfg.heatmap_temp, cfg.dropout)
-        self.rotation = RotationOpenHead(24 * w, cfg.dropout, cfg.collision_head, cfg.rotation_bins)
+        self.rotation = RotationOpenHead(24 * w, cfg.dropout, cfg.collision_head, cfg.rotation_bins,
+                                         local_width=w if cfg.rotation_local else 0)
 
     def geometry(self, fts: torch.Tensor) -> Geometry:
         """fts (B, N, C) -> sampling/grouping indices (what the data loader may precompute)."""
@@ -71,7 +74,10 @@ class PolarNet(nn.Module):
         f0 = self.decoder(feats[:4] + [fused], geo)                         # (B, N, w)
         pos, heat = self.position(f0, geo.pos[0], center, radius)
         # quat (B, 4), open_logit (B,), collision_logit (B,) > 0: ignore collisions, rot_logits (B, 3, bins)
-        return {"pos": pos, "heatmap": heat, **self.rotation(fused)}
+        # with rotation_local: the decoder features where the heatmap points, (B, w); the heatmap is not
+        # moved by the rotation loss (its weights are detached)
+        local = (heat.detach().unsqueeze(-1) * f0).sum(1) if self.cfg.rotation_local else None
+        return {"pos": pos, "heatmap": heat, **self.rotation(fused, local)}
 
 
 def build_polarnet(width: int = 64, num_layers: int = 2, **kwargs) -> PolarNet:

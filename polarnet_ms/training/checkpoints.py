@@ -15,6 +15,7 @@ from ..model.polarnet import PolarNet, PolarNetConfig
 from ..provenance import versions
 from .config import RESUME_MAY_CHANGE, TrainConfig, TrainError, flag
 
+HEAD_INPUT_LAYER = "rotation.mlp.0"      # its first layer: the pooled features' columns, then the local ones
 HEAD_OUTPUT_LAYER = "rotation.mlp.3"     # PolarNet's last rotation/open/collision layer (RotationOpenHead.output_rows)
 
 
@@ -104,11 +105,12 @@ def check_continue(cfg: TrainConfig, ck: dict | None) -> None:
 def init_weights(model: PolarNet, ck: dict, path: str, model_config: dict, text_encoder: str) -> None:
     """Load checkpoint ``ck``'s weights (read from ``path``: a run's checkpoint or an exported one, any
     float dtype) into ``model``; TrainError unless it was trained with the same model config and text
-    encoder. The heads may differ: with or without the collision output, a quaternion or Euler bins. The
+    encoder. The heads may differ: with or without the collision output, a quaternion or Euler bins, with
+    or without the local rotation feature (its columns of the first layer keep their initialisation). The
     last layer's rows that mean the same (open, collision, a rotation of the same kind) are copied; the
     others keep their fresh initialisation."""
     theirs = asdict(PolarNetConfig.from_dict(ck["model_config"]))
-    heads = {"collision_head": None, "rotation_bins": None}
+    heads = {"collision_head": None, "rotation_bins": None, "rotation_local": None}
     if {**theirs, **heads} != {**model_config, **heads}:
         raise TrainError(f"--init {path} has another model config than this run: give the same --width, "
                          f"--num-layers and point features")
@@ -127,4 +129,10 @@ def init_weights(model: PolarNet, ck: dict, path: str, model_config: dict, text_
             for k in shared:
                 merged[dst[k]] = weights[name][src[k]]
             weights[name] = merged
+    first = f"{HEAD_INPUT_LAYER}.weight"           # with or without the local feature's columns (after the pooled)
+    if weights[first].shape != own[first].shape:
+        merged = own[first].clone()
+        cols = min(merged.shape[1], weights[first].shape[1])
+        merged[:, :cols] = weights[first][:, :cols]
+        weights[first] = merged
     model.load_state_dict(weights)

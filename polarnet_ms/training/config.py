@@ -71,6 +71,8 @@ class TrainConfig:
     collision_head: bool = option(True, "also predict the ignore-collisions flag, trained like the open state")
     rotation_bins: int = option(0, "0 = regress a quaternion (the paper's head); n = classify each Euler angle into "
                                    "n bins (72 = 5 degrees, as PerAct and the reference code's discrete option)")
+    rotation_local: bool = option(False, "the rotation/open head also reads the decoder features under the "
+                                         "position heatmap (not in the paper, which reads the max-pooled ones only)")
     # optimisation
     num_steps: int = option(100_000, "training steps (the schedule decays to zero at this step)")
     batch_episodes: int = option(8, "episodes per step and rank; each gives a window of <= max-window keysteps")

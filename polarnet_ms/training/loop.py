@@ -86,7 +86,8 @@ def train(cfg: TrainConfig, given: set[str] | None = None) -> dict:
 
     model_cfg = PolarNetConfig(in_channels=cfg.pointcloud().in_channels, width=cfg.width,
                                num_layers=cfg.num_layers, text_dim=next(iter(text.values())).shape[1],
-                               collision_head=cfg.collision_head, rotation_bins=cfg.rotation_bins)
+                               collision_head=cfg.collision_head, rotation_bins=cfg.rotation_bins,
+                               rotation_local=cfg.rotation_local)
     model, optimizer, scheduler, start = _model(cfg, model_cfg, proc, init, resumed, ckpt_path)
 
     collate = Collate(model_cfg if cfg.precompute_geometry else None)
