@@ -6,6 +6,13 @@ machine about 40 % of a bf16 training step: 5.1 s with tcmalloc, 8.5-9.5 s witho
 the freed memory for reuse. It must be loaded before Python starts (``LD_PRELOAD``), so the command
 re-executes itself once with it. ``scripts/setup.sh`` installs Debian's tcmalloc;
 ``POLARNET_ALLOCATOR=system`` turns this off.
+
+The re-executed process also keeps what tcmalloc has freed (``TCMALLOC_RELEASE_RATE=0``: the step's buffers
+are the same every step, so the peak stays mapped instead of being faulted in again) and asks PyTorch for
+transparent huge pages on tensors of 2 MB and more (``THP_MEM_ALLOC_ENABLE=1``: 512x fewer page faults and
+TLB misses where the kernel grants them on request, as Debian's default ``madvise`` mode does). Measured on
+a 2-core AVX2 CPU, a 32-keystep training step: 23.6 s with tcmalloc alone, 21.0 s without release, 20.7 s
+with huge pages, 18.7 s with both. A value already in the environment is kept.
 """
 
 from __future__ import annotations
@@ -13,6 +20,8 @@ from __future__ import annotations
 import ctypes.util
 import os
 import sys
+
+MEMORY_ENV = {"TCMALLOC_RELEASE_RATE": "0", "THP_MEM_ALLOC_ENABLE": "1"}   # defaults of the re-executed process
 
 
 def tcmalloc_library() -> str | None:
@@ -27,7 +36,8 @@ def reexec_with_tcmalloc(module: str | None = None) -> None:
     lib = tcmalloc_library()
     if lib is None or not sys.platform.startswith("linux"):
         return
-    env = dict(os.environ, LD_PRELOAD=" ".join(filter(None, [lib, os.environ.get("LD_PRELOAD", "")])))
+    env = {**MEMORY_ENV, **os.environ,
+           "LD_PRELOAD": " ".join(filter(None, [lib, os.environ.get("LD_PRELOAD", "")]))}
     command = ["-m", module] if module else [sys.argv[0]]
     os.execve(sys.executable, [sys.executable, *command, *sys.argv[1:]], env)
 
