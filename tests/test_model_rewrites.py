@@ -216,7 +216,7 @@ def test_cross_attention_with_many_tokens_takes_the_plain_path():
     torch.testing.assert_close(fusion(*args), ref(*args), rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("name", ["open_drawer.pt", "multitask3.pt"])
+@pytest.mark.parametrize("name", ["open_drawer.pt", "multitask3.pt", "turn_tap_probe.pt"])
 def test_shipped_checkpoints_give_the_reference_outputs(name):
     """The rewrites keep every parameter's name and shape: the exported checkpoints load unchanged, and
     in eval mode (folded BatchNorm, as the policy runs) give the plain layers' outputs."""
