@@ -80,7 +80,8 @@ def _loss(out):
 
 def _compare(model, ref, args, rtol, atol, grad_rtol, grad_atol, train=True):
     model.train(train), ref.train(train)
-    out, expect = model(*args), ref(*args)
+    with torch.set_grad_enabled(train):                                # eval: inference, as the policy runs
+        out, expect = model(*args), ref(*args)
     for key in ("pos", "quat", "open_logit", "collision_logit", "heatmap"):
         torch.testing.assert_close(out[key], expect[key], rtol=rtol, atol=atol, msg=key)
     if not train:
@@ -156,6 +157,29 @@ def test_duplicate_neighbours_share_the_max_as_amax_does():
     torch.testing.assert_close(grad_f, f.grad, rtol=1e-9, atol=1e-12)
     for (name, p), q in zip(sa.named_parameters(), ref.parameters()):
         torch.testing.assert_close(p.grad, q.grad, rtol=1e-9, atol=1e-12, msg=name)
+
+
+def test_distinct_pairs_drop_only_the_copies_of_a_centres_first_hit():
+    group = torch.tensor([[4, 7, 9, 4],      # a padded slot
+                          [2, 2, 2, 2],      # one hit
+                          [1, 3, 5, 6],      # full
+                          [8, 8, 3, 8]])     # copies of the first hit before another hit
+    pairs = fused.distinct_pairs(group)
+    assert pairs.runs == ((1, 1), (2, 1), (3, 1), (4, 1)) and pairs.k == 4
+    assert pairs.order.tolist() == [1, 3, 0, 2] and pairs.inverse.tolist() == [2, 0, 3, 1]
+    assert pairs.rows.tolist() == [2, 8, 3, 4, 7, 9, 1, 3, 5, 6]
+    assert pairs.centre.tolist() == [1, 3, 3, 0, 0, 0, 2, 2, 2, 2]
+    assert [b[:4] for b in pairs.blocks(16, torch.float32)] == [(0, 1, 0, 1), (1, 3, 1, 2), (3, 6, 2, 3), (6, 10, 3, 4)]
+    full = fused.distinct_pairs(group[2:3])
+    assert full.inverse is None and full.runs == ((4, 1),) and full.rows.tolist() == [1, 3, 5, 6]
+
+
+def test_padded_clouds_run_fewer_pair_rows():
+    """A small radius leaves most balls short of K points: the chain runs over far fewer than R * K rows."""
+    geo = build_geometry(torch.rand(2, 64, 3) * 2 - 1, radius=0.05, stages=1)
+    b, m, k = geo.group[0].shape
+    pairs = fused.distinct_pairs((geo.group[0] + torch.arange(b).view(b, 1, 1) * 64).reshape(b * m, k))
+    assert len(pairs.rows) < 0.5 * b * m * k and sum(c * n for c, n in pairs.runs) == len(pairs.rows)
 
 
 def _sa_inputs(seed=0):

@@ -20,13 +20,22 @@ Why the tail is exact:
   formed in place in the saved y' (ties share the gradient, as amax's backward does), then
   dh = dy' W1' and dW1' = dy'^T h.
 - Statistics are summed per block about the first block's mean, so the variance does not cancel.
+- Each pair is computed once (``Pairs``). The ball query pads a centre with fewer than K points in its
+  ball with copies of its first hit, and a copy's rows are that hit's rows, so the layers run over the
+  distinct pairs only (in real clouds 50-70 % of the first stage's pairs are copies, 15-30 % of the
+  second's), with the copies counted where the reference counts them: in each BatchNorm's statistics
+  (the first hit's row weighted by its copies) and in the gradient, which is linear in the copies'
+  gradients once the forward values are fixed: the first hit's row carries the sum of its copies'
+  (their shares of the max, the BatchNorms' per-row terms times the copies).
 
 Matrix products run in the autocast dtype when autocast is on (bf16 on CPU/CUDA); statistics and the
 small per-channel algebra in float32 (float64 when the inputs are). Eval mode (running statistics)
-folds each BatchNorm into its Linear (``bn_affine``) and takes the max block by block (``linear_max``).
+folds each BatchNorm into its Linear (``bn_affine``) and runs the chain block by block (``sa_chain_eval``).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 import torch.nn as nn
@@ -68,13 +77,19 @@ class _Moments:
         self.s2 = torch.zeros(c, dtype=sd, device=device)
         self.sd, self.shift, self.n = sd, None, 0
 
-    def add(self, x: torch.Tensor) -> None:
+    def add(self, x: torch.Tensor, c: int = 1, extra: int = 0) -> None:
+        """Rows x, in groups of c whose first row counts 1 + extra times."""
         if self.shift is None:
             self.shift = x.to(self.sd).mean(0)
         d = torch.sub(x, self.shift)                                    # in sd (type promotion), one pass
         self.s1 += d.sum(0)
-        self.s2 += d.square_().sum(0)
-        self.n += x.shape[0]
+        if extra:
+            self.s1 += extra * d[::c].sum(0)
+        d.square_()
+        self.s2 += d.sum(0)
+        if extra:
+            self.s2 += extra * d[::c].sum(0)
+        self.n += x.shape[0] + extra * (x.shape[0] // c)
 
     def result(self) -> tuple[torch.Tensor, torch.Tensor]:
         m = self.s1 / self.n
@@ -88,64 +103,105 @@ class _Moments:
         return mean, var, inv, a, beta.to(self.sd) - mean * a
 
 
+@dataclass(frozen=True)
+class Pairs:
+    """A ball query's distinct (centre, neighbour) pairs, centres ordered by how many they have.
+    A centre's pairs are its slots that are not copies of its first hit (slot 0), in slot order, so its
+    first hit comes first and stands for 1 + (K - c) of the reference's rows (c: the centre's pairs)."""
+    rows: torch.Tensor                    # (U,) rows of pf: the neighbour of each pair
+    centre: torch.Tensor                  # (U,) the centre (row of the (R, K) query) of each pair
+    order: torch.Tensor                   # (R,) centres in the pairs' order
+    runs: tuple[tuple[int, int], ...]     # (c, centres): consecutive centres in ``order`` with c pairs each
+    k: int                                # K: slots per centre (R * K rows in the reference)
+    inverse: torch.Tensor | None          # (R,) each centre's place in ``order`` (None: order is 0..R-1)
+
+    def blocks(self, channels: int, dtype: torch.dtype) -> list[tuple[int, int, int, int, int]]:
+        """(pair rows a:b, ordered centres r0:r1, c) blocks of one run each, y' (rows x channels) ~BLOCK_BYTES."""
+        out, a, r0 = [], 0, 0
+        for c, n in self.runs:
+            step = _block_centres(c, channels, dtype)
+            for s in range(0, n, step):
+                e = min(n, s + step)
+                out.append((a + s * c, a + e * c, r0 + s, r0 + e, c))
+            a, r0 = a + n * c, r0 + n
+        return out
+
+
+def distinct_pairs(group: torch.Tensor) -> Pairs:
+    """group (R, K) rows of pf per centre -> its distinct pairs (only the copies of slot 0 are dropped)."""
+    r, k = group.shape
+    keep = group != group[:, :1]
+    keep[:, 0] = True
+    counts = keep.sum(1)                                                # (R,)
+    if bool((counts == k).all()):                                       # no copies: the query as it is
+        centre = torch.arange(r, device=group.device)
+        return Pairs(group.reshape(-1), centre.repeat_interleave(k), centre, ((k, r),), k, None)
+    order = torch.argsort(counts, stable=True)
+    values, lengths = torch.unique_consecutive(counts[order], return_counts=True)
+    kept = keep[order]
+    return Pairs(group[order][kept], order.unsqueeze(1).expand(r, k)[kept], order,
+                 tuple(zip(values.tolist(), lengths.tolist())), k, torch.argsort(order))
+
+
 class _SAChain(torch.autograd.Function):
     """A set-abstraction block's per-(centre, neighbour) chain as one op, in blocks of centres:
         h1 = pf[g] + dp W_dp^T;  z1 = relu(BN1(h1));  h = relu(BN0(z1 W0^T));  out = max_K BNt(h W1^T)
     with the plain layers' matrix products only (forward 1 each, backward 2 each; h1 and z1 are
-    recomputed from the per-point pf, whose gather and 3-wide product are ~1 % of the stage's work).
-    Only y0 = z1 W0^T (rows x mid) and y' = h W1'^T (rows x C) are written out; every other per-pair
-    tensor lives in one block, in cache. BatchNorms take batch statistics, so each one is a pass over
-    the blocks: its statistics first (forward), its two per-channel sums first (backward)."""
+    recomputed from the per-point pf, whose gather and 3-wide product are ~1 % of the stage's work),
+    over the distinct pairs (``Pairs``; out in its centre order). Only y0 = z1 W0^T (pairs x mid) and
+    y' = h W1'^T (pairs x C) are written out; every other per-pair tensor lives in one block, in cache.
+    BatchNorms take batch statistics, so each one is a pass over the blocks: its statistics first
+    (forward), its two per-channel sums first (backward)."""
 
     @staticmethod
-    def forward(ctx, pf, dp, gidx, k, w_dp, g1, b1, w0, g0, b0, w1, gt, bt, eps1, eps0, epst):
+    def forward(ctx, pf, dp, gidx, pairs, w_dp, g1, b1, w0, g0, b0, w1, gt, bt, eps1, eps0, epst):
         dt = _compute_dtype(pf)
         sd = torch.promote_types(dt, torch.float32)
         dev = pf.device
-        rk, mid, c = gidx.numel(), w0.shape[0], w1.shape[0]
-        r = rk // k
+        k, rows, mid, c = pairs.k, gidx.numel(), w0.shape[0], w1.shape[0]
+        r = len(pairs.order)
         sign = torch.where(gt >= 0, 1.0, -1.0).to(w1.dtype)  # (C,): the tail max as a max (module doc)
         with torch.autocast(dev.type, enabled=False):
             pf_, dp_ = pf.to(dt), dp.to(dt)
             wdp_t, w0_t = w_dp.to(dt).t(), w0.to(dt).t()
             w1s = w1 * sign.unsqueeze(1)
             w1s_t = w1s.to(dt).t()
-            step = _block_centres(k, c, dt)
-            blocks = [(s * k, min(r, s + step) * k) for s in range(0, r, step)]
+            blocks = pairs.blocks(c, dt)
 
             def first(a, b):                                                            # h1 rows a:b
                 h1 = torch.index_select(pf_, 0, gidx[a:b])
                 return torch.addmm(h1, dp_[a:b], wdp_t, out=h1)  # (addmm_ escapes the FLOP counter)
 
             mom = _Moments(mid, sd, dev)
-            for a, b in blocks:
-                mom.add(first(a, b))
+            for a, b, _, _, n in blocks:
+                mom.add(first(a, b), n, k - n)
             mean1, var1, inv1, a1, c1 = mom.affine(g1, b1, eps1)
             a1d, c1d = a1.to(dt), c1.to(dt)
-            y0 = torch.empty(rk, mid, dtype=dt, device=dev)
+            y0 = torch.empty(rows, mid, dtype=dt, device=dev)
             mom = _Moments(mid, sd, dev)
-            for a, b in blocks:
+            for a, b, _, _, n in blocks:
                 z1 = first(a, b)
                 torch.addcmul(c1d, z1, a1d, out=z1).relu_()
                 torch.mm(z1, w0_t, out=y0[a:b])
-                mom.add(y0[a:b])
+                mom.add(y0[a:b], n, k - n)
             mean0, var0, inv0, a0, c0 = mom.affine(g0, b0, eps0)
             a0d, c0d = a0.to(dt), c0.to(dt)
-            y = torch.empty(rk, c, dtype=dt, device=dev)
+            y = torch.empty(rows, c, dtype=dt, device=dev)
             ymax = torch.empty(r, c, dtype=dt, device=dev)
             mom = _Moments(c, sd, dev)
-            for a, b in blocks:
+            for a, b, r0, r1, n in blocks:
                 h = torch.addcmul(c0d, y0[a:b], a0d).relu_()
                 torch.mm(h, w1s_t, out=y[a:b])
-                torch.amax(y[a:b].view(-1, k, c), dim=1, out=ymax[a // k:b // k])
-                mom.add(y[a:b])
+                torch.amax(y[a:b].view(-1, n, c), dim=1, out=ymax[r0:r1])
+                mom.add(y[a:b], n, k - n)
             meant, vart = mom.result()
             invt = torch.rsqrt(vart + epst)
             y_hat = (ymax.to(sd) - meant) * invt                                        # (R, C)
             out = y_hat * gt.abs().to(sd) + bt.to(sd)
         ctx.save_for_backward(pf_, dp_, gidx, y0, y, ymax, w_dp, w0, w1s, sign, gt, y_hat,
                               mean1, inv1, a1, c1, mean0, inv0, a0, c0, meant, invt)
-        ctx.k, ctx.blocks, ctx.types, ctx.done = k, blocks, (pf.dtype, w_dp.dtype, w0.dtype, w1.dtype), False
+        ctx.k, ctx.r, ctx.blocks, ctx.done = k, r, blocks, False
+        ctx.types = (pf.dtype, w_dp.dtype, w0.dtype, w1.dtype)
         stats = (mean1, var1, mean0, var0, meant * sign.to(sd), vart)
         ctx.mark_non_differentiable(*stats)
         return (out, *stats)
@@ -160,7 +216,8 @@ class _SAChain(torch.autograd.Function):
         k, blocks = ctx.k, ctx.blocks
         dt, dev = y0.dtype, y0.device
         sd = torch.promote_types(dt, torch.float32)
-        rk, mid, c = y0.shape[0], y0.shape[1], y.shape[1]
+        rows, mid, c = y0.shape[0], y0.shape[1], y.shape[1]
+        rk = ctx.r * k                                                  # the reference's rows: copies counted
         g = g.to(sd)
         with torch.autocast(dev.type, enabled=False):
             wdp_t, w0d, w1d = w_dp.to(dt).t(), w0.to(dt), w1s.to(dt)
@@ -169,6 +226,11 @@ class _SAChain(torch.autograd.Function):
             def first(a, b):
                 h1 = torch.index_select(pf_, 0, gidx[a:b])
                 return torch.addmm(h1, dp_[a:b], wdp_t, out=h1)  # (addmm_ escapes the FLOP counter)
+
+            def copies(x, n):   # a block's per-row terms, summed over each first hit's copies
+                if n < k:
+                    x[::n].mul_(1 + k - n)
+                return x
 
             # the tail: dy' = u + c0t + c1t (y' - mean') = u + k0t + c1t y', formed in place in y'; then dW1' and
             # dh; dz0 = dh through the ReLU. Each BatchNorm backward below, dx = a (dz - m1 - x_hat m2), is one
@@ -179,17 +241,19 @@ class _SAChain(torch.autograd.Function):
             k0t, c1t = (c0t - c1t * meant).to(dt), c1t.to(dt)
             u = ga * invt
             dw1 = torch.zeros(c, mid, dtype=sd, device=dev)
-            dz = torch.empty(rk, mid, dtype=dt, device=dev)
+            dz = torch.empty(rows, mid, dtype=dt, device=dev)
             s0, s0x = torch.zeros(mid, dtype=sd, device=dev), torch.zeros(mid, dtype=sd, device=dev)
-            for a, b in blocks:
+            for a, b, r0, r1, n in blocks:
                 h = torch.addcmul(c0d, y0[a:b], a0d).relu_()
                 yb = y[a:b]
-                yv = yb.view(-1, k, c)
-                hit = yv == ymax[a // k:b // k].unsqueeze(1)                            # ties share, as amax
+                yv = yb.view(-1, n, c)
+                hit = yv == ymax[r0:r1].unsqueeze(1)                                    # ties share, as amax
                 ties = hit.view(torch.uint8).sum(1, dtype=torch.uint8)                  # K <= 255
-                share = (u[a // k:b // k] / ties).to(dt).unsqueeze(1)
+                if n < k:
+                    ties.add_(hit[:, 0].view(torch.uint8), alpha=k - n)                 # the first hit's copies
+                share = (u[r0:r1] / ties).to(dt).unsqueeze(1)
                 torch.addcmul(k0t, yb, c1t, out=yb)
-                yv.addcmul_(hit, share)
+                copies(yv.addcmul_(hit, share).view(-1, c), n)
                 dw1 += torch.mm(yb.t(), h).to(sd)
                 dzb = _relu_backward(torch.mm(yb, w1d, out=dz[a:b]), h)
                 s0 += dzb.sum(0, dtype=sd)
@@ -200,8 +264,8 @@ class _SAChain(torch.autograd.Function):
             dy0_y, dy0_c = _bn_backward_affine(a0, s0 / rk, s0x / rk, mean0, inv0)
             dw0 = torch.zeros(mid, mid, dtype=sd, device=dev)
             s1, s1x = torch.zeros(mid, dtype=sd, device=dev), torch.zeros(mid, dtype=sd, device=dev)
-            for a, b in blocks:
-                dy0 = torch.addcmul(dy0_c, y0[a:b], dy0_y).addcmul_(dz[a:b], a0).to(dt)
+            for a, b, _, _, n in blocks:
+                dy0 = copies(torch.addcmul(dy0_c, y0[a:b], dy0_y), n).addcmul_(dz[a:b], a0).to(dt)
                 h1 = first(a, b)
                 z1 = torch.addcmul(c1d, h1, a1d).relu_()
                 dw0 += torch.mm(dy0.t(), z1).to(sd)
@@ -214,8 +278,8 @@ class _SAChain(torch.autograd.Function):
             dh1_h, dh1_c = _bn_backward_affine(a1, s1 / rk, s1x / rk, mean1, inv1)
             dpf = torch.zeros(pf_.shape, dtype=sd, device=dev)
             dwdp = torch.zeros(mid, 3, dtype=sd, device=dev)
-            for a, b in blocks:
-                dh1 = torch.addcmul(dh1_c, first(a, b), dh1_h).addcmul_(dz[a:b], a1)
+            for a, b, _, _, n in blocks:
+                dh1 = copies(torch.addcmul(dh1_c, first(a, b), dh1_h), n).addcmul_(dz[a:b], a1)
                 dpf.index_add_(0, gidx[a:b], dh1)
                 dwdp += torch.mm(dh1.t(), dp_[a:b].to(sd))
             dgt = (g * y_hat).sum(0) * sign.to(sd)
@@ -234,39 +298,41 @@ def _update_running(norm: nn.BatchNorm1d, mean: torch.Tensor, var: torch.Tensor,
         norm.num_batches_tracked.add_(1)
 
 
-def sa_chain(pf: torch.Tensor, dp: torch.Tensor, gidx: torch.Tensor, k: int, first_dp: nn.Linear,
-             first_norm: nn.BatchNorm1d, mlp0, mlp1) -> torch.Tensor:
-    """Training-mode SA chain: pf (P, mid) per-point W_f f, dp (R*K, 3) relative positions / r, gidx (R*K,)
-    rows of pf (centre-major, K per centre); mlp0 / mlp1 LinearBN modules -> (R, C) max over K."""
+def sa_chain(pf: torch.Tensor, dp: torch.Tensor, pairs: Pairs, first_dp: nn.Linear, first_norm: nn.BatchNorm1d,
+             mlp0, mlp1) -> torch.Tensor:
+    """Training-mode SA chain: pf (P, mid) per-point W_f f, pairs a ball query's distinct pairs (R centres),
+    dp (U, 3) their relative positions / r; mlp0 / mlp1 LinearBN modules -> (R, C) max over K, centres in
+    the query's order."""
     out, m1, v1, m0, v0, mt, vt = _SAChain.apply(
-        pf, dp, gidx, k, first_dp.weight, first_norm.weight, first_norm.bias, mlp0.linear.weight, mlp0.norm.weight,
-        mlp0.norm.bias, mlp1.linear.weight, mlp1.norm.weight, mlp1.norm.bias, first_norm.eps, mlp0.norm.eps,
-        mlp1.norm.eps)
-    n = gidx.numel()
+        pf, dp, pairs.rows, pairs, first_dp.weight, first_norm.weight, first_norm.bias, mlp0.linear.weight,
+        mlp0.norm.weight, mlp0.norm.bias, mlp1.linear.weight, mlp1.norm.weight, mlp1.norm.bias, first_norm.eps,
+        mlp0.norm.eps, mlp1.norm.eps)
+    n = len(pairs.order) * pairs.k
     for norm, mean, var in ((first_norm, m1, v1), (mlp0.norm, m0, v0), (mlp1.norm, mt, vt)):
         _update_running(norm, mean, var, n)
-    return out
+    return out if pairs.inverse is None else out.index_select(0, pairs.inverse)
+
+
+def sa_chain_eval(pf: torch.Tensor, dp: torch.Tensor, pairs: Pairs, w_dp: torch.Tensor, w0: torch.Tensor,
+                  b0: torch.Tensor, w1: torch.Tensor, b1: torch.Tensor) -> torch.Tensor:
+    """Inference SA chain, each BatchNorm folded into its Linear (``bn_affine``), over the distinct pairs,
+    block by block: pf (P, mid) per-point first conv with its shift, dp (U, 3) -> (R, C) max over K of
+    relu(relu(pf[g] + dp W_dp^T) W0^T + b0) W1^T, + b1 (constant over K, added after the max); centres in
+    the query's order."""
+    dt = _compute_dtype(pf)
+    c = w1.shape[0]
+    with torch.autocast(pf.device.type, enabled=False):
+        pf_, dp_, wdp_t, w0_t, w1_t, b0_ = (t.to(dt) for t in (pf, dp, w_dp.t(), w0.t(), w1.t(), b0))
+        out = torch.empty(len(pairs.order), c, dtype=dt, device=pf.device)
+        for a, b, r0, r1, n in pairs.blocks(c, dt):
+            h1 = torch.index_select(pf_, 0, pairs.rows[a:b])
+            h = torch.addmm(b0_, torch.addmm(h1, dp_[a:b], wdp_t, out=h1).relu_(), w0_t).relu_()
+            torch.amax(torch.mm(h, w1_t).view(-1, n, c), dim=1, out=out[r0:r1])
+        out += b1.to(dt)
+    return out if pairs.inverse is None else out.index_select(0, pairs.inverse)
 
 
 def bn_affine(norm: nn.BatchNorm1d) -> tuple[torch.Tensor, torch.Tensor]:
     """Eval-mode BatchNorm as y = x * scale + shift, (C,) each, so it folds into the preceding linear."""
     scale = norm.weight / torch.sqrt(norm.running_var + norm.eps)
     return scale, norm.bias - norm.running_mean * scale
-
-
-def linear_max(h: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
-    """h (R, K, C_in) -> (R, C): amax over K of h W^T (+ bias, constant over K, added after the max), in
-    blocks of centres so that the (R, K, C) product is never written out whole."""
-    if torch.is_grad_enabled() and (h.requires_grad or weight.requires_grad):   # differentiable (eval mode with grad)
-        return torch.nn.functional.linear(h, weight, bias).amax(dim=1)
-    r, k, c_in = h.shape
-    dt = _compute_dtype(h)
-    with torch.autocast(h.device.type, enabled=False):
-        h2 = h.to(dt).reshape(r * k, c_in)
-        wt = weight.to(dt).t()
-        out = torch.empty(r, weight.shape[0], dtype=dt, device=h.device)
-        step = _block_centres(k, weight.shape[0], dt)
-        for s in range(0, r, step):
-            e = min(r, s + step)
-            torch.amax(torch.mm(h2[s * k:e * k], wt).view(e - s, k, -1), dim=1, out=out[s:e])
-        return out if bias is None else out + bias.to(dt)

@@ -15,7 +15,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .fused import bn_affine, linear_max, sa_chain
+from .fused import bn_affine, distinct_pairs, sa_chain, sa_chain_eval
 from .geometry import Geometry
 
 
@@ -54,9 +54,11 @@ class SetAbstraction(nn.Module):
     W_dp stays per pair: moving it too (W_dp p_j / r - W_dp c / r) would save 0.2 % of a step's FLOPs
     but subtract two products of up to |p| / r = 20 (first stage), so that h carries 10-20x float32's
     rounding of the per-pair form (measured: the model's gradients 2 % from float64 instead of 0.1 %).
-    In training the per-pair layers run as one op (``fused.sa_chain``: the same matrix products, block
-    by block, the per-pair tensors kept in cache); in eval each BatchNorm is folded into its Linear and
-    the max taken block by block. ``fused = False`` runs the plain layers (the tail as Linear ->
+    The per-pair layers run once per distinct (centre, neighbour) pair (``fused.Pairs``: a padded slot
+    repeats its centre's first hit, and is counted where the reference counts it), as one op block by
+    block, the per-pair tensors kept in cache: in training ``fused.sa_chain`` (batch statistics, the
+    same matrix products), in inference (eval, no grad) ``fused.sa_chain_eval`` with each BatchNorm folded
+    into its Linear. ``fused = False``, or eval with grad on, runs the plain layers (the tail as Linear ->
     BatchNorm -> max): the reference the tests and the benchmark compare with."""
 
     fused = True
@@ -71,17 +73,33 @@ class SetAbstraction(nn.Module):
         self.mlp = nn.Sequential(LinearBN(mid, mid, relu=True), LinearBN(mid, c_out, relu=False))
         self.identity = nn.Linear(c_in, c_out, bias=True)
 
+    def _distinct_pairs(self, pos, new_pos, group):
+        """-> the query's distinct pairs (``fused.Pairs``, rows of the flattened batch), their dp/r (U, 3)."""
+        b, m, k = group.shape
+        pairs = distinct_pairs((group + (torch.arange(b, device=group.device) * pos.shape[1]).view(b, 1, 1))
+                               .reshape(b * m, k))
+        dp = pos.reshape(-1, 3).index_select(0, pairs.rows) - new_pos.reshape(-1, 3).index_select(0, pairs.centre)
+        return pairs, dp / self.radius
+
     def forward(self, f, pos, new_pos, sample, group):
         # f (B, N, C_in), pos (B, N, 3), new_pos (B, M, 3), sample (B, M), group (B, M, K) -> (B, M, C_out)
-        dp = (gather_points(pos, group) - new_pos.unsqueeze(2)) / self.radius  # (B, M, K, 3)
         b, m, k = group.shape
         norms = (self.first_norm, self.mlp[0].norm, self.mlp[1].norm)
         if self.fused and self.training and all(n.training for n in norms):
+            pairs, dp = self._distinct_pairs(pos, new_pos, group)
             pf = self.first_f(f)                                            # (B, N, mid)
-            rows = (group + (torch.arange(b, device=group.device) * f.shape[1]).view(b, 1, 1)).reshape(-1)
-            x = sa_chain(pf.reshape(-1, pf.shape[-1]), dp.reshape(-1, 3), rows, k, self.first_dp, self.first_norm,
-                         self.mlp[0], self.mlp[1]).reshape(b, m, -1)
-            return torch.relu_(x + self.identity(gather_points(f, sample)))
+            x = sa_chain(pf.reshape(-1, pf.shape[-1]), dp, pairs, self.first_dp, self.first_norm,
+                         self.mlp[0], self.mlp[1])
+            return torch.relu_(x.reshape(b, m, -1) + self.identity(gather_points(f, sample)))
+        if self.fused and not self.training and not any(n.training for n in norms) and not torch.is_grad_enabled():
+            pairs, dp = self._distinct_pairs(pos, new_pos, group)           # inference: BatchNorms folded in
+            (s1, t1), (s0, t0), (st, tt) = (bn_affine(n) for n in norms)
+            pf = F.linear(f, self.first_f.weight * s1.unsqueeze(1), t1)    # (B, N, mid)
+            x = sa_chain_eval(pf.reshape(-1, pf.shape[-1]), dp, pairs, self.first_dp.weight * s1.unsqueeze(1),
+                              self.mlp[0].linear.weight * s0.unsqueeze(1), t0,
+                              self.mlp[1].linear.weight * st.unsqueeze(1), tt)
+            return torch.relu_(x.reshape(b, m, -1) + self.identity(gather_points(f, sample)))
+        dp = (gather_points(pos, group) - new_pos.unsqueeze(2)) / self.radius  # (B, M, K, 3)
         if self.training:
             h = gather_points(self.first_f(f), group) + self.first_dp(dp)   # (B, M, K, mid)
             h = self.first_norm(h.reshape(-1, h.shape[-1])).reshape(h.shape)
@@ -90,12 +108,7 @@ class SetAbstraction(nn.Module):
             h = gather_points(F.linear(f, self.first_f.weight * scale.unsqueeze(1), shift), group) \
                 .add_(F.linear(dp, self.first_dp.weight * scale.unsqueeze(1)))  # in place on the gather's output
         h = self.mlp[0](torch.relu(h) if self.training else torch.relu_(h))  # (B, M, K, mid)
-        if self.fused and not self.mlp[1].norm.training:                   # eval: BatchNorm folded in
-            scale, shift = bn_affine(self.mlp[1].norm)
-            x = linear_max(h.reshape(b * m, k, -1), self.mlp[1].linear.weight * scale.unsqueeze(1), shift)
-            x = x.reshape(b, m, -1)
-        else:
-            x = self.mlp[1](h).amax(dim=2)                                  # (B, M, C_out) max over K
+        x = self.mlp[1](h).amax(dim=2)                                      # (B, M, C_out) max over K
         return torch.relu_(x + self.identity(gather_points(f, sample)))
 
 
