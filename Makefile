@@ -31,7 +31,7 @@ lint: setup
 bench: setup
 	$(PY) scripts/bench_demo_gen.py --seeds 100 --cli-demos 100
 	$(PY) scripts/bench_eval.py --episodes 25
-	$(PY) scripts/bench_model.py
+	$(PY) scripts/bench_model.py $(if $(wildcard $(DATA)/demos/turn_tap/settings.json),--dataset $(DATA)/demos/turn_tap)  # real clouds when made
 
 # The 18 tasks' datasets: 100 training demos each (seeds from 0, each variation drawn from its seed, as
 # PerAct's) and 20 held-out demos each (seeds from 500,000). Resumable: run it again after an interruption.

@@ -4,7 +4,9 @@ side, in one run.
     .venv/bin/python scripts/bench_model.py [--width 64] [--episodes 8] [--keysteps 4] [--iters 3] [--json PATH]
 
 Training step: one batch of ``episodes x keysteps`` keysteps (32 by default), 2048 points, forward +
-backward + AdamW, geometry precomputed (as the loader's workers do):
+backward + AdamW, geometry precomputed (as the loader's workers do); the clouds are ``--dataset``'s
+(sampled as training samples them), else uniform random points (``synthetic_batch``: most of their small
+balls hold one point, so the first stages' distinct pairs are far fewer than in real clouds):
 - ``fp32``: the baseline -- the plain layers (SA tail as Linear -> BatchNorm -> max, cross-attention
   as nn.MultiheadAttention), float32, the system allocator (in a child process: the allocator is chosen
   at process start);
@@ -45,6 +47,8 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from polarnet_ms.allocator import reexec_with_tcmalloc, tcmalloc_loaded
+from polarnet_ms.data.cache import load_episode
+from polarnet_ms.data.pointcloud import sample_points
 from polarnet_ms.data.synthetic import make_episode
 from polarnet_ms.model import build_polarnet
 from polarnet_ms.model.fusion import Fusion
@@ -54,6 +58,7 @@ from polarnet_ms.precision import choose
 from polarnet_ms.provenance import provenance
 from polarnet_ms.training.checkpoints import save_checkpoint
 from polarnet_ms.training.config import TrainConfig
+from polarnet_ms.training.data import prepare_caches
 from polarnet_ms.training.loop import forward
 from polarnet_ms.training.loss import polarnet_loss
 from polarnet_ms.training.optim import make_optimizer
@@ -67,6 +72,32 @@ def synthetic_batch(n: int, text_dim: int, g: torch.Generator) -> dict:
                 state=torch.tensor([[0.1, 0, 1.1, 1, 0, 0, 0, 1]]).repeat(n, 1),
                 txt=torch.randn(n, 9, text_dim, generator=g), txt_mask=torch.ones(n, 9, dtype=torch.bool),
                 target=torch.tensor([[0.2, 0.1, 0.9, 1, 0, 0, 0, 0, 1]]).repeat(n, 1))
+
+
+def step_batch(args, n: int, seed: int, text_dim: int = 384) -> dict:
+    """n training keysteps: ``--dataset``'s clouds sampled as training samples them (its point-cloud cache,
+    built when missing), with synthetic text; without ``--dataset``, ``synthetic_batch``. The clouds
+    matter: uniform random points leave most small balls with one point (the ball query's padding, which
+    the model computes once), real clouds lie on surfaces."""
+    g = torch.Generator().manual_seed(seed)
+    batch = synthetic_batch(n, text_dim, g)
+    if args.dataset is None:
+        return batch
+    cfg = TrainConfig()
+    [(cache, meta)] = prepare_caches([str(args.dataset)], cfg)
+    rng = np.random.default_rng(seed)
+    rows = []
+    for i in rng.permutation(meta["num_episodes"]):
+        ep = load_episode(cache, int(i))
+        for t in range(len(ep["states"]) - 1):                          # the stop observation has no target
+            fts = ep["fts"][ep["offsets"][t]:ep["offsets"][t + 1]]
+            rows.append((sample_points(fts, cfg.npoints, rng), ep["centers"][t], ep["radii"][t], t,
+                         ep["states"][t][:8], ep["states"][t + 1]))
+        if len(rows) >= n:
+            break
+    for key, column in zip(("fts", "center", "radius", "step_id", "state", "target"), zip(*rows[:n])):
+        batch[key] = torch.as_tensor(np.stack(column)).to(batch[key].dtype)
+    return batch
 
 
 def sync(device: str) -> None:
@@ -134,11 +165,10 @@ def train_step(model, opt, batch: dict, device: str, bf16: bool) -> None:
 
 def time_train_step(args, device: str, keysteps: int, optimised: bool, model=None) -> tuple[float, int]:
     """(median seconds of a training step, its matrix-product FLOPs); the first step (warm-up) is counted."""
-    g = torch.Generator().manual_seed(0)
     model = make_model(args, device, optimised) if model is None else model
     bf16 = optimised and choose("auto", torch.device(device)).bf16
     opt = make_optimizer(model, TrainConfig())
-    batch = synthetic_batch(keysteps, 384, g)
+    batch = step_batch(args, keysteps, 0)
     batch["geometry"] = model.geometry(batch["fts"].to(device))
     with FlopCounterMode(display=False) as counter:
         train_step(model, opt, batch, device, bf16)
@@ -176,7 +206,7 @@ def module_table(args, device: str, keysteps: int) -> list[dict]:
     seconds of its forward and of its backward (with a random output gradient); then the optimiser."""
     model = make_model(args, device, optimised=True)
     bf16 = choose("auto", torch.device(device)).bf16
-    batch = synthetic_batch(keysteps, 384, torch.Generator().manual_seed(0))
+    batch = step_batch(args, keysteps, 0)
     batch["geometry"] = model.geometry(batch["fts"].to(device))
     captured, hooks = {}, []
 
@@ -258,7 +288,7 @@ def _rank_main(rank: int, world: int, init_file: str, args, keysteps: int, queue
     ddp = torch.nn.parallel.DistributedDataParallel(model)
     bf16 = choose("auto", torch.device("cpu")).bf16
     opt = make_optimizer(model, TrainConfig())
-    batch = synthetic_batch(keysteps // world, 384, torch.Generator().manual_seed(rank))
+    batch = step_batch(args, keysteps // world, rank)
     batch["geometry"] = model.geometry(batch["fts"])
     times = []
     for i in range(args.iters + 1):
@@ -312,7 +342,7 @@ def time_inference(args, device: str) -> dict:
         policy.act(keysteps[i % len(keysteps)], instruction, i % 5)
         sync(device)
         times.append(time.perf_counter() - t0)
-    b = synthetic_batch(1, policy.model.cfg.text_dim, torch.Generator().manual_seed(2))
+    b = step_batch(args, 1, 2, policy.model.cfg.text_dim)
     d = torch.device(device)
     inputs = [b[k].to(d) for k in ("fts", "center", "radius", "step_id", "state", "txt", "txt_mask")]
     net = []
@@ -337,6 +367,8 @@ def baseline_step(args) -> tuple[float, int]:
     env["LD_PRELOAD"] = " ".join(x for x in env.get("LD_PRELOAD", "").split() if "tcmalloc" not in x)
     cmd = [sys.executable, __file__, "--baseline-step", "--width", str(args.width), "--layers", str(args.layers),
            "--episodes", str(args.episodes), "--keysteps", str(args.keysteps), "--iters", str(args.iters)]
+    if args.dataset is not None:
+        cmd += ["--dataset", str(args.dataset)]
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout
     seconds, flops = json.loads(out.strip().splitlines()[-1])
     return seconds, flops
@@ -392,7 +424,7 @@ def main() -> None:
     print(f"[cpu] matrix-product peak (best of several n^2 products): fp32 {p32:.0f} GFLOP/s (n = {n32}), "
           f"bf16 {p16:.1f} GFLOP/s (n = {n16}{'' if prec.bf16 else ', emulated'}); the floors below use {prec.name}")
     model = build_polarnet(args.width, args.layers)
-    result["geometry_s"] = time_geometry(model, synthetic_batch(n, 384, torch.Generator().manual_seed(1)), "cpu")
+    result["geometry_s"] = time_geometry(model, step_batch(args, n, 1), "cpu")
     print(f"[cpu] geometry (FPS, ball query, 3-NN) for {n} keysteps: {result['geometry_s']:.3f} s")
     fp32, fp32_flops = baseline_step(args)                              # child processes first: this process's
     ranks = None if args.no_ranks else time_ranks_step(args, n)        # allocator keeps what it frees
@@ -431,7 +463,7 @@ def main() -> None:
           f"network incl. geometry {inf['network_ms']:.1f} ms ({inf['network_ms'] / inf_floor:.2f}x)")
     if torch.cuda.is_available():
         cuda = result["cuda"] = {"name": torch.cuda.get_device_name()}
-        batch = synthetic_batch(n, 384, torch.Generator().manual_seed(1))
+        batch = step_batch(args, n, 1)
         cuda["geometry_s"] = time_geometry(model.cuda(), batch, "cuda")
         for episodes in (8, 16):
             torch.cuda.reset_peak_memory_stats()

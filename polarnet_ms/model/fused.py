@@ -22,8 +22,8 @@ Why the tail is exact:
 - Statistics are summed per block about the first block's mean, so the variance does not cancel.
 - Each pair is computed once (``Pairs``). The ball query pads a centre with fewer than K points in its
   ball with copies of its first hit, and a copy's rows are that hit's rows, so the layers run over the
-  distinct pairs only (in real clouds 50-70 % of the first stage's pairs are copies, 15-30 % of the
-  second's), with the copies counted where the reference counts them: in each BatchNorm's statistics
+  distinct pairs only (in the datasets' clouds 19-69 % of the first stage's pairs are copies, by task,
+  1-23 % of the second's), with the copies counted where the reference counts them: in each BatchNorm's statistics
   (the first hit's row weighted by its copies) and in the gradient, which is linear in the copies'
   gradients once the forward values are fixed: the first hit's row carries the sum of its copies'
   (their shares of the max, the BatchNorms' per-row terms times the copies).
