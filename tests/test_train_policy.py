@@ -14,7 +14,7 @@ from polarnet_ms.training.checkpoints import resumed_config
 from polarnet_ms.training.config import TrainConfig, TrainError
 from polarnet_ms.training.data import Collate, WindowDataset, hold_out
 from polarnet_ms.training.loop import forward
-from polarnet_ms.training.loss import polarnet_loss
+from polarnet_ms.training.loss import heatmap_target, polarnet_loss
 from polarnet_ms.training.optim import lr_factor, make_optimizer
 
 TINY = ["--npoints", "512", "--width", "16", "--num-layers", "1", "--batch-episodes", "2"]
@@ -56,6 +56,39 @@ def test_rotation_loss_is_sign_symmetric():
     _, other = polarnet_loss(dict(out, quat=q.roll(1, dims=1)), target)
     assert same["rot"] == pytest.approx(0.0, abs=1e-12) and flipped["rot"] == pytest.approx(0.0, abs=1e-12)
     assert other["rot"] > 0.01 and same["pos"] == 0.0 and same["open"] < 1e-6
+
+
+def test_heatmap_loss_is_zero_at_its_goal_and_pulls_the_heatmap_toward_the_target():
+    """--heatmap-loss: KL(goal || heatmap), the goal a Gaussian about the target over the cloud's points;
+    off (weight 0, the paper's configs) it adds no term."""
+    g = torch.Generator().manual_seed(0)
+    points = torch.rand(2, 64, 3, generator=g)
+    target = torch.cat([points[:, 5] + 0.001, torch.tensor([[0, 0, 0, 1.0, 1, 0]] * 2)], 1)  # near point 5
+    goal = heatmap_target(points, target[:, :3], 0.02)
+    assert torch.allclose(goal.exp().sum(-1), torch.ones(2)) and (goal.argmax(-1) == 5).all()
+    base = {"pos": target[:, :3], "quat": target[:, 3:7], "open_logit": torch.full((2,), 20.0), "points": points}
+    _, parts = polarnet_loss(dict(base, heatmap_log=goal), target, heatmap_weight=2.0)
+    assert parts["heatmap"] == pytest.approx(0.0, abs=1e-6)
+    assert "heatmap" not in polarnet_loss(dict(base, heatmap_log=goal), target)[1]
+    logits = torch.zeros(2, 64, requires_grad=True)                    # a flat heatmap
+    loss, parts = polarnet_loss(dict(base, heatmap_log=logits.log_softmax(-1)), target, heatmap_weight=1.0)
+    assert parts["heatmap"] > 1.0
+    loss.backward()
+    assert (logits.grad.argmin(-1) == 5).all()                          # descent raises the goal's point most
+
+
+def test_model_reports_its_points_in_world_metres():
+    from polarnet_ms.model import build_polarnet
+
+    torch.manual_seed(0)
+    model = build_polarnet(width=8, num_layers=1, text_dim=16).eval()
+    fts = torch.randn(2, 128, 10)
+    center, radius = torch.tensor([[0.3, -0.1, 0.9]] * 2), torch.tensor([0.5, 0.8])
+    with torch.no_grad():
+        out = model(fts, center, radius, torch.arange(2), torch.tensor([[0.1, 0, 1, 1, 0, 0, 0, 1.0]] * 2),
+                    torch.randn(2, 3, 16), torch.ones(2, 3, dtype=torch.bool))
+    torch.testing.assert_close(out["points"], fts[..., :3] * radius.view(2, 1, 1) + center.unsqueeze(1))
+    torch.testing.assert_close(out["heatmap_log"].exp(), out["heatmap"])
 
 
 def test_lr_schedule_and_decay_groups():

@@ -23,12 +23,12 @@ class PositionHead(nn.Module):
 
     def forward(self, f0, p0, center, radius):
         # f0 (B, N, w) decoder features, p0 (B, N, 3) normalised points, center (B, 3) m, radius (B,) m
-        # -> position (B, 3) world metres, heatmap (B, N)
+        # -> position (B, 3) world metres, log-heatmap (B, N)
         x = self.out(f0)                                                    # (B, N, 4)
-        heat = F.softmax(x[..., 0] / self.temperature, dim=-1)              # (B, N)
+        log_heat = F.log_softmax(x[..., 0] / self.temperature, dim=-1)      # (B, N)
         target = p0 + x[..., 1:]                                            # (B, N, 3) normalised
-        pos_n = (heat.unsqueeze(-1) * target).sum(1)                        # (B, 3) normalised
-        return pos_n * radius.unsqueeze(-1) + center, heat
+        pos_n = (log_heat.exp().unsqueeze(-1) * target).sum(1)              # (B, 3) normalised
+        return pos_n * radius.unsqueeze(-1) + center, log_heat
 
 
 class RotationOpenHead(nn.Module):

@@ -72,12 +72,14 @@ class PolarNet(nn.Module):
         ctx = self.fusion(feats[4], geo.pos[4], step_ids, state, txt, txt_mask)  # (B, M, 8w)
         fused = torch.cat([feats[4], ctx], dim=-1)                          # (B, M, 24w)
         f0 = self.decoder(feats[:4] + [fused], geo)                         # (B, N, w)
-        pos, heat = self.position(f0, geo.pos[0], center, radius)
+        pos, log_heat = self.position(f0, geo.pos[0], center, radius)
+        heat = log_heat.exp()                                               # (B, N) over the input points
         # quat (B, 4), open_logit (B,), collision_logit (B,) > 0: ignore collisions, rot_logits (B, 3, bins)
         # with rotation_local: the decoder features where the heatmap points, (B, w); the heatmap is not
         # moved by the rotation loss (its weights are detached)
         local = (heat.detach().unsqueeze(-1) * f0).sum(1) if self.cfg.rotation_local else None
-        return {"pos": pos, "heatmap": heat, **self.rotation(fused, local)}
+        points = geo.pos[0] * radius.view(-1, 1, 1) + center.unsqueeze(1)  # (B, N, 3) world metres
+        return {"pos": pos, "heatmap": heat, "heatmap_log": log_heat, "points": points, **self.rotation(fused, local)}
 
 
 def build_polarnet(width: int = 64, num_layers: int = 2, **kwargs) -> PolarNet:

@@ -76,6 +76,10 @@ class TrainConfig:
                                    "n bins (72 = 5 degrees, as PerAct and the reference code's discrete option)")
     rotation_local: bool = option(False, "the rotation/open head also reads the decoder features under the "
                                          "position heatmap (not in the paper, which reads the max-pooled ones only)")
+    heatmap_loss: float = option(0.0, "weight of a loss on the position heatmap itself: KL from a Gaussian about the "
+                                      "target position over the cloud's points (0 = the paper's configs: "
+                                      "position MSE only)")
+    heatmap_sigma: float = option(0.02, "that Gaussian's standard deviation (m)")
     # optimisation
     num_steps: int = option(100_000, "training steps (the schedule decays to zero at this step)")
     batch_episodes: int = option(8, "episodes per step and rank; each gives a window of <= max-window keysteps")

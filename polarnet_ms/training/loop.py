@@ -213,7 +213,8 @@ def _steps(cfg: TrainConfig, proc: Process, model, optimizer, scheduler, loader,
     for batch in tqdm(loader, total=stop - start, initial=0, desc="train", disable=proc.rank != 0):
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
             output = forward(model, batch, device)
-        loss, parts = polarnet_loss({k: v.float() for k, v in output.items()}, batch["target"].to(device))
+        loss, parts = polarnet_loss({k: v.float() for k, v in output.items()}, batch["target"].to(device),
+                                    cfg.heatmap_loss, cfg.heatmap_sigma)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)

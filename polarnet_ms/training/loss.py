@@ -8,10 +8,19 @@ import torch.nn.functional as F
 from ..model.rotation import euler_bins
 
 
-def polarnet_loss(out: dict, target: torch.Tensor) -> tuple[torch.Tensor, dict]:
+def heatmap_target(points: torch.Tensor, goal: torch.Tensor, sigma: float) -> torch.Tensor:
+    """points (B, N, 3) m, goal (B, 3) m -> (B, N) log-probabilities of a Gaussian of ``sigma`` metres about the
+    goal, normalised over the cloud's points (its mass on the points nearest the goal wherever that is)."""
+    d2 = (points - goal.unsqueeze(1)).square().sum(-1)                  # (B, N) m^2
+    return F.log_softmax(-d2 / (2 * sigma * sigma), dim=-1)
+
+
+def polarnet_loss(out: dict, target: torch.Tensor, heatmap_weight: float = 0.0,
+                  heatmap_sigma: float = 0.02) -> tuple[torch.Tensor, dict]:
     """target (B, 9) [xyz m, quat xyzw, open, ignore_collisions]: position MSE (m^2) + sign-symmetric
     quaternion MSE (or the Euler bins' cross-entropy) + open BCE (+ ignore-collisions BCE, weighted as the open
-    state, with the collision head)."""
+    state, with the collision head); with ``heatmap_weight`` > 0 also that times KL(goal || heatmap), the goal
+    a ``heatmap_target`` about the target position (not in the paper's configs)."""
     pos = F.mse_loss(out["pos"], target[:, :3])
     q, q_gt = out["quat"], target[:, 3:7]
     if "rot_logits" in out:   # Euler bins: cross-entropy per angle, averaged over the three
@@ -21,6 +30,9 @@ def polarnet_loss(out: dict, target: torch.Tensor) -> tuple[torch.Tensor, dict]:
         rot = torch.minimum(((q - q_gt) ** 2).mean(-1), ((q + q_gt) ** 2).mean(-1)).mean()
     opn = F.binary_cross_entropy_with_logits(out["open_logit"], target[:, 7])
     terms = {"pos": pos, "rot": rot, "open": opn}
+    if heatmap_weight:
+        goal = heatmap_target(out["points"], target[:, :3], heatmap_sigma)
+        terms["heatmap"] = heatmap_weight * F.kl_div(out["heatmap_log"], goal, log_target=True, reduction="batchmean")
     if "collision_logit" in out:
         terms["collision"] = F.binary_cross_entropy_with_logits(out["collision_logit"], target[:, 8])
     return sum(terms.values()), {k: v.item() for k, v in terms.items()}
