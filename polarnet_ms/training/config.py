@@ -21,7 +21,7 @@ PRESETS = {"cpu2h": dict(num_steps=1800, warmup_steps=100, save_every=100, log_e
            # the 18 tasks, from multitask3.pt (--init), in stages of at most 2.4 h each (RESULTS.md, multitask18):
            # stage 1 --init checkpoints/multitask3.pt; stage k+1 --resume, or --init <stage k's export> --init-continue
            # max_window 4: <= 32 keysteps per step (the 18 tasks' episodes have up to 14; with the default 12 a
-           # step took ~44 s on a 2-core AVX2 CPU); 2,400 steps: ~20 s each there, ~14 h with validation;
+           # step took ~44 s on a 2-core AVX2 CPU); 2,400 steps: ~13 s each there, ~10 h with validation;
            # the head reads the rotation locally, in 5-degree Euler bins (RESULTS.md: turn_tap learns its
            # rotation in 400 steps with it, not with the paper's pooled quaternion)
            "mt18": dict(num_steps=2400, warmup_steps=100, save_every=100, log_every=10, val_every=300,
