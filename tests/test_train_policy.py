@@ -77,6 +77,15 @@ def test_heatmap_loss_is_zero_at_its_goal_and_pulls_the_heatmap_toward_the_targe
     assert (logits.grad.argmin(-1) == 5).all()                          # descent raises the goal's point most
 
 
+@pytest.mark.parametrize("flags", [["--heatmap-loss", "-1"], ["--heatmap-sigma", "0"]])
+def test_bad_heatmap_loss_settings_are_a_one_line_error(flags, capsys):
+    from polarnet_ms.training.cli import parse_command
+
+    with pytest.raises(SystemExit):
+        parse_command(["--datasets", "d", *flags])
+    assert "error: --heatmap-loss takes a weight >= 0" in capsys.readouterr().err
+
+
 def test_model_reports_its_points_in_world_metres():
     from polarnet_ms.model import build_polarnet
 
