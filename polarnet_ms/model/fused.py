@@ -154,7 +154,8 @@ class _SAChain(torch.autograd.Function):
     (forward), its two per-channel sums first (backward)."""
 
     @staticmethod
-    def forward(ctx, pf, dp, gidx, pairs, w_dp, g1, b1, w0, g0, b0, w1, gt, bt, eps1, eps0, epst):
+    def forward(ctx, pf, dp, pairs, w_dp, g1, b1, w0, g0, b0, w1, gt, bt, eps1, eps0, epst):
+        gidx = pairs.rows                                               # (U,) rows of pf
         dt = _compute_dtype(pf)
         sd = torch.promote_types(dt, torch.float32)
         dev = pf.device
@@ -285,7 +286,7 @@ class _SAChain(torch.autograd.Function):
             dgt = (g * y_hat).sum(0) * sign.to(sd)
             dbt = g.sum(0)
         t_pf, t_wdp, t_w0, t_w1 = ctx.types
-        return (dpf.to(t_pf), None, None, None, dwdp.to(t_wdp), dg1, db1, dw0.to(t_w0), dg0, db0,
+        return (dpf.to(t_pf), None, None, dwdp.to(t_wdp), dg1, db1, dw0.to(t_w0), dg0, db0,
                 (dw1 * sign.to(sd).unsqueeze(1)).to(t_w1), dgt, dbt, None, None, None)
 
 
@@ -304,7 +305,7 @@ def sa_chain(pf: torch.Tensor, dp: torch.Tensor, pairs: Pairs, first_dp: nn.Line
     dp (U, 3) their relative positions / r; mlp0 / mlp1 LinearBN modules -> (R, C) max over K, centres in
     the query's order."""
     out, m1, v1, m0, v0, mt, vt = _SAChain.apply(
-        pf, dp, pairs.rows, pairs, first_dp.weight, first_norm.weight, first_norm.bias, mlp0.linear.weight,
+        pf, dp, pairs, first_dp.weight, first_norm.weight, first_norm.bias, mlp0.linear.weight,
         mlp0.norm.weight, mlp0.norm.bias, mlp1.linear.weight, mlp1.norm.weight, mlp1.norm.bias, first_norm.eps,
         mlp0.norm.eps, mlp1.norm.eps)
     n = len(pairs.order) * pairs.k
