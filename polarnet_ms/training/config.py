@@ -23,9 +23,10 @@ PRESETS = {"cpu2h": dict(num_steps=1800, warmup_steps=100, save_every=100, log_e
            # max_window 4: <= 32 keysteps per step (the 18 tasks' episodes have up to 14; with the default 12 a
            # step took ~44 s on a 2-core AVX2 CPU); 2,400 steps: ~13 s each there, ~10 h with validation;
            # the head reads the rotation locally, in 5-degree Euler bins (RESULTS.md: turn_tap learns its
-           # rotation in 400 steps with it, not with the paper's pooled quaternion)
+           # rotation in 400 steps with it, not with the paper's pooled quaternion), and the heatmap loss
+           # supervises where the position heatmap looks (turn_tap: 36 % -> 68 % with it)
            "mt18": dict(num_steps=2400, warmup_steps=100, save_every=100, log_every=10, val_every=300,
-                        rotation_local=True, rotation_bins=72,
+                        rotation_local=True, rotation_bins=72, heatmap_loss=1.0,
                         max_window=4, stop_after_hours=2.4)}
 
 # A stage continued from an exported checkpoint (--init-continue) has no optimiser state: its learning rate
