@@ -19,7 +19,8 @@ Why the tail is exact:
       dy' = u + c0 + c1 * (y' - mean')    (u: nonzero only where y' equals its max over K; c0, c1 per channel)
   formed in place in the saved y' (ties share the gradient, as amax's backward does), then
   dh = dy' W1' and dW1' = dy'^T h.
-- Statistics are summed per block about the first block's mean, so the variance does not cancel.
+- Statistics are each block's mean and variance (the native BatchNorm kernel's two passes), merged
+  pairwise (Chan et al.), so the variance does not cancel.
 - Each pair is computed once (``Pairs``). The ball query pads a centre with fewer than K points in its
   ball with copies of its first hit, and a copy's rows are that hit's rows, so the layers run over the
   distinct pairs only (in the datasets' clouds 19-69 % of the first stage's pairs are copies, by task,
@@ -61,6 +62,16 @@ def _relu_backward(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
     return torch.ops.aten.threshold_backward.grad_input(grad, out, 0, grad_input=grad)
 
 
+def _bn_grad_sums(dz: torch.Tensor, x: torch.Tensor, mean: torch.Tensor, inv: torch.Tensor,
+                  sd: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+    """A block's BatchNorm parameter gradients: (sum dz, sum dz (x - mean) inv) over its rows, (C,) each in ``sd``,
+    from the native BatchNorm backward kernel asked for those two only (one fused pass, no input gradient
+    written; ~3x faster on CPU than a subtraction, a product and two sums)."""
+    _, dgamma, dbeta = torch.ops.aten.native_batch_norm_backward(
+        dz, x, None, None, None, mean, inv, True, 0.0, [False, True, True])
+    return dbeta.to(sd), dgamma.to(sd)
+
+
 def _bn_backward_affine(a, m1, m2, mean, inv) -> tuple[torch.Tensor, torch.Tensor]:
     """Training BatchNorm's input gradient a (dz - m1 - (x - mean) inv m2) written as a dz + p x + q: -> (p, q),
     each (C,)."""
@@ -68,39 +79,52 @@ def _bn_backward_affine(a, m1, m2, mean, inv) -> tuple[torch.Tensor, torch.Tenso
     return p, -a * m1 - p * mean
 
 
+def _block_moments(x: torch.Tensor, sd: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+    """Rows x (n, C) -> their per-channel mean and biased variance, (C,) each in ``sd``, from one call of the
+    native training BatchNorm kernel (two passes, ~3x faster on CPU than a shift, a square and two sums; its
+    normalised output is dropped). A float weight makes it keep bf16 rows' statistics in float32; eps 0 keeps
+    the variance exact up to rounding; a constant channel reports inverse std 0, i.e. variance 0."""
+    weight = torch.ones(x.shape[1], dtype=torch.float32, device=x.device) if x.element_size() < 4 else None
+    _, mean, inv = torch.native_batch_norm(x, weight, None, None, None, True, 0.0, 0.0)
+    inv = inv.to(sd)
+    return mean.to(sd), torch.where(inv > 0, inv.reciprocal().square(), 0.0)
+
+
 class _Moments:
-    """Per-channel mean and biased variance of rows added block by block, summed about the first block's
-    mean (so that E[x^2] - E[x]^2 does not cancel), in ``sd``."""
+    """Per-channel mean and biased variance of rows added block by block: each block's own moments
+    (``_block_moments``) merged by Chan, Golub and LeVeque's pairwise update, in ``sd``, so that no sum of
+    squares about a distant mean cancels."""
 
     def __init__(self, c: int, sd: torch.dtype, device):
-        self.s1 = torch.zeros(c, dtype=sd, device=device)
-        self.s2 = torch.zeros(c, dtype=sd, device=device)
-        self.sd, self.shift, self.n = sd, None, 0
+        self.mean = torch.zeros(c, dtype=sd, device=device)
+        self.m2 = torch.zeros(c, dtype=sd, device=device)               # sum of squared deviations
+        self.n = 0
+
+    def _merge(self, n: int, mean: torch.Tensor, m2: torch.Tensor) -> None:
+        total = self.n + n
+        delta = mean - self.mean
+        self.mean += delta * (n / total)
+        self.m2 += m2 + delta.square() * (self.n * n / total)
+        self.n = total
 
     def add(self, x: torch.Tensor, c: int = 1, extra: int = 0) -> None:
         """Rows x, in groups of c whose first row counts 1 + extra times."""
-        if self.shift is None:
-            self.shift = x.to(self.sd).mean(0)
-        d = torch.sub(x, self.shift)                                    # in sd (type promotion), one pass
-        self.s1 += d.sum(0)
+        mean, var = _block_moments(x, self.mean.dtype)
+        self._merge(x.shape[0], mean, var * x.shape[0])
         if extra:
-            self.s1 += extra * d[::c].sum(0)
-        d.square_()
-        self.s2 += d.sum(0)
-        if extra:
-            self.s2 += extra * d[::c].sum(0)
-        self.n += x.shape[0] + extra * (x.shape[0] // c)
+            first = x[::c].contiguous()
+            mean, var = _block_moments(first, self.mean.dtype)
+            self._merge(extra * first.shape[0], mean, var * (extra * first.shape[0]))
 
     def result(self) -> tuple[torch.Tensor, torch.Tensor]:
-        m = self.s1 / self.n
-        return self.shift + m, (self.s2 / self.n - m * m).clamp_(min=0)
+        return self.mean, self.m2 / self.n
 
     def affine(self, gamma, beta, eps: float) -> tuple[torch.Tensor, ...]:
         """Training BN over the rows added, as y = a x + c: -> (mean, var, inv std, a, c), each (C,) in ``sd``."""
         mean, var = self.result()
         inv = torch.rsqrt(var + eps)
-        a = gamma.to(self.sd) * inv
-        return mean, var, inv, a, beta.to(self.sd) - mean * a
+        a = gamma.to(mean.dtype) * inv
+        return mean, var, inv, a, beta.to(mean.dtype) - mean * a
 
 
 @dataclass(frozen=True)
@@ -257,9 +281,9 @@ class _SAChain(torch.autograd.Function):
                 copies(yv.addcmul_(hit, share).view(-1, c), n)
                 dw1 += torch.mm(yb.t(), h).to(sd)
                 dzb = _relu_backward(torch.mm(yb, w1d, out=dz[a:b]), h)
-                s0 += dzb.sum(0, dtype=sd)
-                s0x += torch.sub(y0[a:b], mean0).mul_(dzb).sum(0)
-            s0x *= inv0
+                ds, dsx = _bn_grad_sums(dzb, y0[a:b], mean0, inv0, sd)
+                s0 += ds
+                s0x += dsx                                                              # sum dz x0_hat
             dg0, db0 = s0x, s0
             # BN0 and W0: dy0 = a0 (dz0 - m1 - x0_hat m2); dW0 = dy0^T z1; dz1 = dy0 W0 through the ReLU
             dy0_y, dy0_c = _bn_backward_affine(a0, s0 / rk, s0x / rk, mean0, inv0)
@@ -271,9 +295,9 @@ class _SAChain(torch.autograd.Function):
                 z1 = torch.addcmul(c1d, h1, a1d).relu_()
                 dw0 += torch.mm(dy0.t(), z1).to(sd)
                 dz1 = _relu_backward(torch.mm(dy0, w0d, out=dz[a:b]), z1)
-                s1 += dz1.sum(0, dtype=sd)
-                s1x += h1.to(sd).sub_(mean1).mul_(dz1).sum(0)                          # h1 is not used again
-            s1x *= inv1
+                ds, dsx = _bn_grad_sums(dz1, h1, mean1, inv1, sd)
+                s1 += ds
+                s1x += dsx
             dg1, db1 = s1x, s1
             # BN1 and the first conv: dh1 = a1 (dz1 - m1 - x1_hat m2) -> pf rows (scatter-add), W_dp
             dh1_h, dh1_c = _bn_backward_affine(a1, s1 / rk, s1x / rk, mean1, inv1)
@@ -282,7 +306,7 @@ class _SAChain(torch.autograd.Function):
             for a, b, _, _, n in blocks:
                 dh1 = copies(torch.addcmul(dh1_c, first(a, b), dh1_h), n).addcmul_(dz[a:b], a1)
                 dpf.index_add_(0, gidx[a:b], dh1)
-                dwdp += torch.mm(dh1.t(), dp_[a:b].to(sd))
+                dwdp += torch.mm(dp_[a:b].t().to(sd), dh1).t()              # (3 x mid): ~5x faster than N = 3
             dgt = (g * y_hat).sum(0) * sign.to(sd)
             dbt = g.sum(0)
         t_pf, t_wdp, t_w0, t_w1 = ctx.types
