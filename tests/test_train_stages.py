@@ -58,6 +58,9 @@ def test_init_continue_goes_on_with_the_schedule(cache, tmp_path, capsys):
     moved = max(float((after_one["model"][k].float() - v.float()).abs().max()) for k, v in stage1["model"].items()
                 if v.is_floating_point() and "running" not in k)
     assert 0 < moved < 1e-3
+    # where its run directory survived, the stage that began with --init-continue goes on with --resume
+    assert train.main(["--out", str(tmp_path / "s2"), "--resume"]) == 0
+    assert torch.load(tmp_path / "s2" / "last.pt", weights_only=True)["step"] == 6
     assert lr_factor(3, TrainConfig(num_steps=6, warmup_steps=2), 3) == pytest.approx(
         lr_factor(3, TrainConfig(num_steps=6, warmup_steps=2)) / REWARM_STEPS)
     capsys.readouterr()

@@ -136,7 +136,7 @@ def _starting_points(cfg: TrainConfig, given: set[str] | None, ckpt_path: Path):
     init = load_checkpoint(cfg.init) if cfg.init and resumed is None else None
     if init is not None:
         check_init(cfg, init, cfg.init)
-    if cfg.init_continue:
+    if cfg.init_continue and resumed is None:   # a resumed run continues its own state, however it began
         check_continue(cfg, init)
     return cfg, resumed, init
 
