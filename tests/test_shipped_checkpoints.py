@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 
+import task_defs
 from eval import harness
 from eval.agents import PolarNetAgent
 from polarnet_ms.checkpoint import load_checkpoint
@@ -19,7 +20,8 @@ MULTITASK3 = ["open_drawer", "push_buttons", "turn_tap"]
 
 
 @pytest.mark.parametrize("name, tasks, task", [("open_drawer.pt", ["open_drawer"], "open_drawer"),
-                                               *(("multitask3.pt", MULTITASK3, t) for t in MULTITASK3)])
+                                               *(("multitask3.pt", MULTITASK3, t) for t in MULTITASK3),
+                                               ("multitask18.pt", sorted(task_defs.TASKS), "put_money_in_safe")])
 def test_shipped_checkpoint_runs_an_evaluation_episode(name, tasks, task, make_env):
     path = SHIPPED / name
     assert path.stat().st_size < 30 * 2**20
