@@ -64,13 +64,41 @@ def test_init_continue_goes_on_with_the_schedule(cache, tmp_path, capsys):
     assert lr_factor(3, TrainConfig(num_steps=6, warmup_steps=2), 3) == pytest.approx(
         lr_factor(3, TrainConfig(num_steps=6, warmup_steps=2)) / REWARM_STEPS)
     capsys.readouterr()
-    # another schedule length is refused, in one line, before anything is written
-    assert train.main([*args[:-1], "9", "--init", str(tmp_path / "stage1.pt"), "--init-continue",
-                       "--out", str(tmp_path / "s3")]) == 2
-    err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "6-step schedule" in err and not (tmp_path / "s3").exists()
+    # a schedule the export has reached, or another length the command line does not name (the default
+    # 100,000), is refused in one line before anything is written
+    for schedule, out in ((["--num-steps", "3"], "s3"), ([], "s3b")):
+        assert train.main([*args[:-2], *schedule, "--init", str(tmp_path / "stage1.pt"), "--init-continue",
+                           "--out", str(tmp_path / out)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and "6-step schedule" in err and not (tmp_path / out).exists()
     assert train.main([*args, "--init-continue", "--out", str(tmp_path / "s4")]) == 2
     assert "give --init" in capsys.readouterr().err
+    # a longer schedule, named: the stage continues into it at the export's step
+    assert train.main([*args[:-1], "8", "--init", str(tmp_path / "stage1.pt"), "--init-continue",
+                       "--stop-after", "4", "--out", str(tmp_path / "s5")]) == 0
+    longer = torch.load(tmp_path / "s5" / "last.pt", weights_only=True)
+    assert longer["step"] == 4 and longer["train_config"]["num_steps"] == 8
+
+
+def test_resume_lengthens_the_schedule(cache, tmp_path, capsys):
+    """A run stopped at step 3 of 4 is resumed with --num-steps 8: its learning rate follows the 8-step
+    schedule from there (at step 5 half the peak, where the 4-step one had reached its floor), a plain
+    --resume keeps the new end and finishes at step 8, and an end the run has passed is refused in one line."""
+    args = ["--datasets", str(cache), *TINY]
+    assert train.main([*args, "--num-steps", "4", "--stop-after", "3", "--out", str(tmp_path / "run")]) == 0
+    assert train.main(["--out", str(tmp_path / "run"), "--resume", "--num-steps", "8", "--stop-after", "5"]) == 0
+    ck = torch.load(tmp_path / "run" / "last.pt", weights_only=True)
+    assert ck["step"] == 5 and ck["train_config"]["num_steps"] == 8
+    assert ck["optimizer"]["param_groups"][0]["lr"] == pytest.approx(
+        TrainConfig().lr * lr_factor(5, TrainConfig(num_steps=8, warmup_steps=2))) == pytest.approx(2.5e-4)
+    assert run_finished.main([str(tmp_path / "run" / "last.pt")]) == 1
+    assert train.main(["--out", str(tmp_path / "run"), "--resume"]) == 0
+    assert torch.load(tmp_path / "run" / "last.pt", weights_only=True)["step"] == 8
+    capsys.readouterr()
+    assert train.main(["--out", str(tmp_path / "run"), "--resume", "--num-steps", "7"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "at step 8 already" in err
+    assert torch.load(tmp_path / "run" / "last.pt", weights_only=True)["step"] == 8
 
 
 def test_resume_keeps_the_stage_budget_unless_given(tmp_path):
@@ -80,6 +108,10 @@ def test_resume_keeps_the_stage_budget_unless_given(tmp_path):
           "model_config": asdict(PolarNetConfig())}
     kept = resumed_config(TrainConfig(resume=True), ck, tmp_path / "last.pt", given={"resume", "out"})
     assert kept.stop_after_hours == 2.4 and kept.num_steps == 3000
+    # a preset's values are not given: a resumed run keeps its own schedule under --preset
+    kept = resumed_config(TrainConfig(resume=True, num_steps=3300), ck, tmp_path / "last.pt",
+                          given={"resume", "out", "preset"})
+    assert kept.num_steps == 3000
     changed = resumed_config(TrainConfig(resume=True, stop_after_hours=1.0), ck, tmp_path / "last.pt",
                              given={"resume", "out", "stop_after_hours"})
     assert changed.stop_after_hours == 1.0

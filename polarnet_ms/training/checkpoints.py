@@ -13,7 +13,7 @@ from ..checkpoint import model_config as checkpoint_model_config
 from ..model.heads import RotationOpenHead
 from ..model.polarnet import PolarNet, PolarNetConfig
 from ..provenance import versions
-from .config import RESUME_MAY_CHANGE, TrainConfig, TrainError, flag
+from .config import RESUME_KEEPS_UNLESS_GIVEN, RESUME_MAY_CHANGE, TrainConfig, TrainError, flag
 
 HEAD_INPUT_LAYER = "rotation.mlp.0"      # its first layer: the pooled features' columns, then the local ones
 HEAD_OUTPUT_LAYER = "rotation.mlp.3"     # PolarNet's last rotation/open/collision layer (RotationOpenHead.output_rows)
@@ -70,9 +70,14 @@ def resumed_config(cfg: TrainConfig, ck: dict, path: Path, given: set[str] | Non
                          f"{'it' if one else 'them'} out (only "
                          f"{', '.join(flag(n) for n in RESUME_MAY_CHANGE if n not in ('out', 'resume'))} may change), "
                          f"or start a new run in another --out")
-    # a stage's time budget is the run's own (its preset's) unless the command line gives another
-    taken = [n for n in RESUME_MAY_CHANGE if n != "stop_after_hours" or n in given]
-    return TrainConfig(**{**saved, **{n: getattr(cfg, n) for n in taken}})
+    # a stage's time budget and the schedule's end are the run's own (its preset's) unless the command line
+    # gives others
+    taken = [n for n in RESUME_MAY_CHANGE if n not in RESUME_KEEPS_UNLESS_GIVEN or n in given]
+    resumed = TrainConfig(**{**saved, **{n: getattr(cfg, n) for n in taken}})
+    if resumed.num_steps != saved["num_steps"] and resumed.num_steps <= int(ck["step"]):
+        raise TrainError(f"--resume --num-steps {resumed.num_steps}: the run in {path.parent} is at step "
+                         f"{ck['step']} already; give a schedule end after it, or leave --num-steps out")
+    return resumed
 
 
 def check_init(cfg: TrainConfig, ck: dict, path: str) -> None:
@@ -90,15 +95,19 @@ def check_init(cfg: TrainConfig, ck: dict, path: str) -> None:
                          f"or another --init")
 
 
-def check_continue(cfg: TrainConfig, ck: dict | None) -> None:
-    """TrainError unless ``--init-continue`` has an ``--init`` checkpoint whose schedule this run continues."""
+def check_continue(cfg: TrainConfig, ck: dict | None, given: set[str] | None = None) -> None:
+    """TrainError unless ``--init-continue`` has an ``--init`` checkpoint whose schedule this run continues:
+    its own length, or another one the command line names (``given`` holds --num-steps or --preset; None:
+    ``cfg.num_steps`` differs from the default), and in either case one it has not reached."""
     if ck is None:
         raise TrainError("--init-continue continues an --init checkpoint's schedule: give --init CKPT "
                          "(with --resume the run directory's own state is used)")
     saved = ck.get("train_config") or {}
-    if saved.get("num_steps") != cfg.num_steps or int(ck.get("step", 0)) >= cfg.num_steps:
+    named = (cfg.num_steps != TrainConfig().num_steps if given is None
+             else bool({"num_steps", "preset"} & set(given)))
+    if (saved.get("num_steps") != cfg.num_steps and not named) or int(ck.get("step", 0)) >= cfg.num_steps:
         raise TrainError(f"--init-continue: {cfg.init} is step {ck.get('step')} of a {saved.get('num_steps')}-step "
-                         f"schedule; continue it with the same --preset (or --num-steps), which it must not have "
+                         f"schedule; continue it with its --preset (or a --num-steps), which it must not have "
                          f"reached, or drop --init-continue to start a new schedule")
 
 

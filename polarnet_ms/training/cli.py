@@ -20,7 +20,8 @@ all keysteps are flattened into one batch. The episodes and every random choice 
 ``numpy.random.default_rng([seed, s])``: one global batch of ``batch_episodes x world size`` episodes
 per step, split between the ranks, so a resumed run sees the same data as an unbroken one. ``--resume``
 takes the run's config from its checkpoint (``python -m polarnet_ms.train --out OUT --resume``); a flag
-that contradicts it is an error.
+that contradicts it is an error, except those of RESUME_MAY_CHANGE (``--num-steps`` among them: a longer
+or shorter schedule the run has not reached; the learning rate follows it from the next step).
 
 ``--preset cpu2h`` is the CPU recipe of docs/RESULTS.md (a short schedule: 1,800 steps, 100 warm-up
 steps, checkpoints and validation every 100); flags given explicitly override it.

@@ -21,11 +21,12 @@ PRESETS = {"cpu2h": dict(num_steps=1800, warmup_steps=100, save_every=100, log_e
            # the 18 tasks, from multitask3.pt (--init), in stages of at most 2.4 h each (RESULTS.md, multitask18):
            # stage 1 --init checkpoints/multitask3.pt; stage k+1 --resume, or --init <stage k's export> --init-continue
            # max_window 4: <= 32 keysteps per step (the 18 tasks' episodes have up to 14; with the default 12 a
-           # step took ~44 s on a 2-core AVX2 CPU); 2,400 steps: ~13 s each there, ~10 h with validation;
+           # step took ~44 s on a 2-core AVX2 CPU); 3,300 steps: ~13 s each there, ~14 h with validation
+           # (2,400 until step 800 of the shipped run: RESULTS.md says why it was lengthened);
            # the head reads the rotation locally, in 5-degree Euler bins (RESULTS.md: turn_tap learns its
            # rotation in 400 steps with it, not with the paper's pooled quaternion), and the heatmap loss
            # supervises where the position heatmap looks (turn_tap: 36 % -> 68 % with it)
-           "mt18": dict(num_steps=2400, warmup_steps=100, save_every=100, log_every=10, val_every=300,
+           "mt18": dict(num_steps=3300, warmup_steps=100, save_every=100, log_every=10, val_every=300,
                         rotation_local=True, rotation_bins=72, heatmap_loss=1.0,
                         max_window=4, stop_after_hours=2.4)}
 
@@ -34,9 +35,12 @@ PRESETS = {"cpu2h": dict(num_steps=1800, warmup_steps=100, save_every=100, log_e
 REWARM_STEPS = 20
 
 # Fields a resumed run may take from the command line: where and how fast it runs, where it stops, what it
-# logs. Everything else (data, model, schedule, seed, validation) is the run's own, from its checkpoint.
+# logs, and where its schedule ends (--num-steps, one the run has not reached: the learning rate follows the
+# new end from the next step on). Everything else (data, model, warm-up, seed, validation) is the run's own.
 RESUME_MAY_CHANGE = ("out", "resume", "stop_after", "stop_after_hours", "device", "precision", "num_workers",
-                     "precompute_geometry", "cache_root", "log_every")
+                     "precompute_geometry", "cache_root", "log_every", "num_steps")
+# ... of which these are taken only when the command line gives them (else the run's own: its preset's)
+RESUME_KEEPS_UNLESS_GIVEN = ("stop_after_hours", "num_steps")
 
 
 def flag(name: str) -> str:
@@ -109,8 +113,9 @@ class TrainConfig:
                            "the optimizer, schedule and step start afresh; a resumed run keeps its own")
     init_continue: bool = option(
         False, "with --init: start at the checkpoint's step and wall time and continue its schedule (the same "
-               "--num-steps), the next stage of a staged recipe where the run directory is gone; the optimizer "
-               f"starts afresh, its learning rate ramped back over {REWARM_STEPS} steps")
+               "--num-steps, or another one it has not reached, given by --num-steps or --preset), the next "
+               "stage of a staged recipe where the run directory is gone; the optimizer starts afresh, its "
+               f"learning rate ramped back over {REWARM_STEPS} steps")
     stop_after_hours: float = option(0.0, "end this run (checkpoint saved) once it has trained this many hours "
                                           "(pauses left out); a stage of a long recipe; 0 = no limit")
     resume: bool = option(

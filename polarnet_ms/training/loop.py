@@ -137,7 +137,7 @@ def _starting_points(cfg: TrainConfig, given: set[str] | None, ckpt_path: Path):
     if init is not None:
         check_init(cfg, init, cfg.init)
     if cfg.init_continue and resumed is None:   # a resumed run continues its own state, however it began
-        check_continue(cfg, init)
+        check_continue(cfg, init, given)
     return cfg, resumed, init
 
 
