@@ -41,6 +41,7 @@ class EvalError(RuntimeError):
 
 # ----- worker side --------------------------------------------------------------------------------
 _CACHE: dict = {}
+INFERENCE_THREADS = 1   # torch threads per worker (see _agent)
 
 
 def _env(task: str, video: bool):
@@ -57,27 +58,31 @@ def _env(task: str, video: bool):
     return _CACHE[key]
 
 
-def _agent(spec: str, cameras, threads: int):
+def _agent(spec: str, cameras):
     key = ("agent", spec, cameras)
     if key not in _CACHE:
         import torch
 
         from eval.agents import make_agent
 
-        torch.set_num_threads(threads)  # workers share the cores: oversubscribed BLAS threads crawl
+        # One thread per worker, whatever --workers and the core count: a forward pass's float sums depend
+        # on how many threads split them, and a policy's episode on those last bits (turn_tap_probe.pt's test
+        # seed 1,000,024 succeeds with 2 threads and runs out of keysteps with 1), so the table would depend
+        # on the machine's cores. (Oversubscribed BLAS threads would also crawl beside the other workers.)
+        torch.set_num_threads(INFERENCE_THREADS)
         _CACHE[key] = make_agent(spec, cameras)
     return _CACHE[key]
 
 
 def evaluate_one(spec: str, task: str, index: int, seed: int, cfg: dict, cameras: list | None,
-                 video_dir: str | None, threads: int = 1) -> dict:
+                 video_dir: str | None) -> dict:
     """Run one episode in this worker. ``cameras``: the --cameras override, or None (the agent's own)."""
     from eval.harness import EpisodeConfig, run_episode
     from eval.report import ERROR
 
     try:
         env = _env(task, video_dir is not None)
-        agent = _agent(spec, tuple(cameras) if cameras else None, threads)
+        agent = _agent(spec, tuple(cameras) if cameras else None)
         used = tuple(cameras) if cameras else getattr(agent, "cameras", ALL_CAMERAS)
         row = run_episode(env, agent, task, seed, EpisodeConfig(**cfg, cameras=used))
         if video_dir is not None:
@@ -243,7 +248,6 @@ def run(args) -> dict:
     done = {(r["task"], r["index"]) for r in rows if r["reason"] != ERROR}
     rows = [r for r in rows if r["reason"] != ERROR]
     pending = [(t, i) for t in tasks for i in range(args.episodes) if (t, i) not in done]
-    threads = max(1, (os.cpu_count() or 1) // args.workers)
     video_dir = None
     if args.video:
         video_dir = str(out / "videos")
@@ -251,7 +255,7 @@ def run(args) -> dict:
     start = time.perf_counter()
     bar = tqdm(total=len(tasks) * args.episodes, initial=len(tasks) * args.episodes - len(pending), unit="episode",
                desc="eval", dynamic_ncols=True)
-    jobs = ((args.ckpt, task, index, args.seed + index, cfg, cameras, video_dir, threads) for task, index in pending)
+    jobs = ((args.ckpt, task, index, args.seed + index, cfg, cameras, video_dir) for task, index in pending)
     with WorkerPool(args.backend, args.workers, args.ray_address) as pool, results.open("a") as log:
         for (_, task, index, seed, *_), row in pool.run(evaluate_one, lambda _: next(jobs, None)):
             if row is WORKER_CRASHED:

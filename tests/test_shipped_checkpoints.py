@@ -50,3 +50,22 @@ def test_reproducing_the_shipped_result_writes_only_under_runs():
     assert "checkpoints/open_drawer.pt" in read
     compare = next(c for c in commands if c[1:3] == ["-m", "eval.compare"])
     assert len([a for a in compare if a.startswith("runs/eval/")]) == 2
+
+
+def test_an_evaluation_does_not_depend_on_the_worker_count(tmp_path):
+    """turn_tap_probe.pt on test seed 1,000,024: the same episode with 1 worker and with 2. With the torch
+    threads split by core count, its forward passes summed in another order with 1 worker (2 threads) and
+    the episode ended otherwise (success at keystep 11 against 25 keysteps without); one thread per worker
+    makes the row the same."""
+    import json
+
+    from eval import mtmv
+
+    rows = []
+    for workers in (1, 2):
+        out = tmp_path / f"w{workers}"
+        assert mtmv.main(["--ckpt", str(SHIPPED / "turn_tap_probe.pt"), "--tasks", "turn_tap", "--seed", "1000024",
+                          "--episodes", "1", "--workers", str(workers), "--out", str(out)]) == 0
+        row = json.loads((out / "results.jsonl").read_text().splitlines()[0])
+        rows.append({k: v for k, v in row.items() if k not in ("wall_s", "time_s")})
+    assert rows[0] == rows[1]

@@ -342,3 +342,30 @@ def test_instruction_sensitivity_measures_how_far_the_instruction_moves_the_targ
     assert out["pairs"] == 3 and out["shift_cm_mean"] == pytest.approx(4.0)  # |3 - 7| cm, each pair
     assert out["first_keystep_error_cm_median"] == pytest.approx(0.0, abs=1e-9)  # errors 0, 2, 0 cm
     assert report.instruction_sensitivity(OneCmPerCharacter(), eps[1:])["shift_cm_mean"] is None
+
+
+def test_keystep_errors_sets_each_keystep_error_beside_the_episode_outcome():
+    import importlib.util
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    script = Path(__file__).parents[1] / "scripts" / "keystep_errors.py"
+    spec = importlib.util.spec_from_file_location("keystep_errors", script)
+    errors = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(errors)
+
+    class TwoCmHigh:  # predicts each keystep's target 2 cm above it, rotation and open state right
+        def act(self, keystep, instruction, step, task=None):
+            return np.array([0.1 * (step + 1), 0, 0.02, 0, 0, 0, 1, 1.0])
+
+    targets = np.array([[0.1, 0, 0, 0, 0, 0, 1, 1.0], [0.2, 0, 0, 0, 0, 0, 1, 1.0]])
+    ep = SimpleNamespace(task="t", instructions=["x"], keysteps=[None, None], actions=lambda: targets)
+    rows = errors.keystep_errors(TwoCmHigh(), ep)
+    assert [r["pos_cm"] for r in rows] == [2.0, 2.0] and [r["dz_cm"] for r in rows] == [2.0, 2.0]
+    assert all(r["rot_deg"] == 0 and r["open_ok"] for r in rows)
+    good, bad = dict(pos_cm=1.0, dz_cm=0.0, rot_deg=5.0), dict(pos_cm=4.0, dz_cm=3.0, rot_deg=20.0)
+    out = errors.summary([dict(success=True, keysteps=[good]), dict(success=True, keysteps=[bad, good]),
+                          dict(success=False, keysteps=[bad]), dict(success=None, keysteps=[good])])
+    assert out["success"]["episodes"] == 2 and out["success"]["keysteps"][0]["pos_cm"] == 2.5
+    assert out["success"]["keysteps"][1] == good            # only the second episode reaches keystep 1
+    assert out["failure"] == dict(episodes=1, keysteps=[bad])  # not evaluated: in neither group
