@@ -65,8 +65,8 @@ reproduce-open-drawer: setup
 # docs/RESULTS.md, the 18-task model. multitask18-stage: one stage of at most 2.4 h of the mt18 recipe, then its
 # export to MT18_CKPT (the shipped checkpoints/multitask18.pt: commit it). A stage resumes the run directory when
 # it survived, continues the exported checkpoint's schedule on a fresh machine, and otherwise starts from
-# checkpoints/multitask3.pt. reproduce-multitask18: the whole recipe again, stage after stage until step 2,400
-# (~5 stages on a 2-core AVX2-only CPU), into runs/ only, then its 25 test episodes per task in both collision
+# checkpoints/multitask3.pt. reproduce-multitask18: the whole recipe again, stage after stage until the schedule's
+# end, step 3,300 (~6 stages on a 2-core AVX2-only CPU), into runs/ only, then its 25 test episodes per task in both collision
 # modes beside the shipped checkpoint's. multitask18-eval: the shipped checkpoint's table.
 MT18_RUN ?= runs/mt18
 MT18_CKPT ?= checkpoints/multitask18.pt
