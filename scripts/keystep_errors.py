@@ -61,6 +61,7 @@ def main(argv=None) -> int:
 
     import torch
 
+    from polarnet_ms.checkpoint import CheckpointError
     from polarnet_ms.data.dataset import DatasetError, DemoDataset
     from polarnet_ms.jsonlog import write_json
     from polarnet_ms.policy import PolarNetPolicy
@@ -69,10 +70,10 @@ def main(argv=None) -> int:
     try:
         demos = DemoDataset(args.demos)
         outcome = {(r["task"], r["seed"]): r for r in map(json.loads, args.results.read_text().splitlines())}
-    except (DatasetError, OSError, ValueError) as exc:
+        policy = PolarNetPolicy.from_checkpoint(args.ckpt)
+    except (CheckpointError, DatasetError, OSError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    policy = PolarNetPolicy.from_checkpoint(args.ckpt)
     episodes = []
     for i in range(len(demos)):
         ep = demos[i]
