@@ -22,7 +22,7 @@ PRESETS = {"cpu2h": dict(num_steps=1800, warmup_steps=100, save_every=100, log_e
            # stage 1 --init checkpoints/multitask3.pt; stage k+1 --resume, or --init <stage k's export> --init-continue
            # max_window 4: <= 32 keysteps per step (the 18 tasks' episodes have up to 14; with the default 12 a
            # step took ~44 s on a 2-core AVX2 CPU); 3,300 steps: ~13 s each there, ~14 h with validation
-           # (2,400 until step 800 of the shipped run: RESULTS.md says why it was lengthened);
+           # (2,400 until step 900 of the shipped run: RESULTS.md says why it was lengthened);
            # the head reads the rotation locally, in 5-degree Euler bins (RESULTS.md: turn_tap learns its
            # rotation in 400 steps with it, not with the paper's pooled quaternion), and the heatmap loss
            # supervises where the position heatmap looks (turn_tap: 36 % -> 68 % with it)
