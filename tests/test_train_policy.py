@@ -77,13 +77,25 @@ def test_heatmap_loss_is_zero_at_its_goal_and_pulls_the_heatmap_toward_the_targe
     assert (logits.grad.argmin(-1) == 5).all()                          # descent raises the goal's point most
 
 
-@pytest.mark.parametrize("flags", [["--heatmap-loss", "-1"], ["--heatmap-sigma", "0"]])
-def test_bad_heatmap_loss_settings_are_a_one_line_error(flags, capsys):
+def test_position_loss_weights_the_position_mse_only():
+    """--position-loss w: w x the position MSE (m^2); the other terms are unchanged."""
+    target = torch.tensor([[0.1, 0.2, 0.3, 0, 0, 0, 1.0, 1, 0]])
+    out = {"pos": torch.tensor([[0.1, 0.2, 0.35]]), "quat": torch.tensor([[0.0, 0, 0.6, 0.8]]),
+           "open_logit": torch.tensor([0.5])}
+    _, one = polarnet_loss(out, target)
+    total, hundred = polarnet_loss(out, target, position_weight=100.0)
+    assert one["pos"] == pytest.approx(0.05 ** 2 / 3) and hundred["pos"] == pytest.approx(100 * one["pos"])
+    assert hundred["rot"] == one["rot"] and hundred["open"] == one["open"]
+    assert float(total) == pytest.approx(sum(hundred.values()))
+
+
+@pytest.mark.parametrize("flags", [["--heatmap-loss", "-1"], ["--heatmap-sigma", "0"], ["--position-loss", "-2"]])
+def test_bad_loss_weights_are_a_one_line_error(flags, capsys):
     from polarnet_ms.training.cli import parse_command
 
     with pytest.raises(SystemExit):
         parse_command(["--datasets", "d", *flags])
-    assert "error: --heatmap-loss takes a weight >= 0" in capsys.readouterr().err
+    assert "error: --heatmap-loss and --position-loss take weights >= 0" in capsys.readouterr().err
 
 
 def test_model_reports_its_points_in_world_metres():

@@ -57,8 +57,9 @@ def parse_command(argv: list[str] | None) -> tuple[TrainConfig, set[str]]:
         for k, v in PRESETS[args["preset"]].items():
             if k not in given:
                 args[k] = v
-    if args["heatmap_loss"] < 0 or args["heatmap_sigma"] <= 0:
-        _parser(defaults=True).error("--heatmap-loss takes a weight >= 0 and --heatmap-sigma a length > 0 (metres)")
+    if min(args["heatmap_loss"], args["position_loss"]) < 0 or args["heatmap_sigma"] <= 0:
+        _parser(defaults=True).error("--heatmap-loss and --position-loss take weights >= 0 and --heatmap-sigma a "
+                                     "length > 0 (metres)")
     return TrainConfig(**args), given
 
 

@@ -25,9 +25,11 @@ PRESETS = {"cpu2h": dict(num_steps=1800, warmup_steps=100, save_every=100, log_e
            # (2,400 until step 900 of the shipped run: RESULTS.md says why it was lengthened);
            # the head reads the rotation locally, in 5-degree Euler bins (RESULTS.md: turn_tap learns its
            # rotation in 400 steps with it, not with the paper's pooled quaternion), and the heatmap loss
-           # supervises where the position heatmap looks (turn_tap: 36 % -> 68 % with it)
+           # supervises where the position heatmap looks (turn_tap: 36 % -> 68 % with it); the position MSE
+           # x 100 (from step 1,300 of the shipped run): at 1 its gradient was ~1/70 of the heatmap's and the
+           # rotation's, so the offsets from the heatmap's points went unlearnt (RESULTS.md)
            "mt18": dict(num_steps=3300, warmup_steps=100, save_every=100, log_every=10, val_every=300,
-                        rotation_local=True, rotation_bins=72, heatmap_loss=1.0,
+                        rotation_local=True, rotation_bins=72, heatmap_loss=1.0, position_loss=100.0,
                         max_window=4, stop_after_hours=2.4)}
 
 # A stage continued from an exported checkpoint (--init-continue) has no optimiser state: its learning rate
@@ -85,6 +87,8 @@ class TrainConfig:
                                       "target position over the cloud's points (0 = the paper's configs: "
                                       "position MSE only)")
     heatmap_sigma: float = option(0.02, "that Gaussian's standard deviation (m)")
+    position_loss: float = option(1.0, "weight of the position MSE (m^2; 1 = the paper's), e.g. 100 = the MSE in "
+                                       "decimetres^2, beside the heatmap and rotation-bin terms whose scale is ~1")
     # optimisation
     num_steps: int = option(100_000, "training steps (the schedule decays to zero at this step)")
     batch_episodes: int = option(8, "episodes per step and rank; each gives a window of <= max-window keysteps")

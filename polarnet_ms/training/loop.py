@@ -214,7 +214,7 @@ def _steps(cfg: TrainConfig, proc: Process, model, optimizer, scheduler, loader,
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
             output = forward(model, batch, device)
         loss, parts = polarnet_loss({k: v.float() for k, v in output.items()}, batch["target"].to(device),
-                                    cfg.heatmap_loss, cfg.heatmap_sigma)
+                                    cfg.heatmap_loss, cfg.heatmap_sigma, cfg.position_loss)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
