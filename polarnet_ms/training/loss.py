@@ -17,10 +17,10 @@ def heatmap_target(points: torch.Tensor, goal: torch.Tensor, sigma: float) -> to
 
 def polarnet_loss(out: dict, target: torch.Tensor, heatmap_weight: float = 0.0,
                   heatmap_sigma: float = 0.02, position_weight: float = 1.0) -> tuple[torch.Tensor, dict]:
-    """target (B, 9) [xyz m, quat xyzw, open, ignore_collisions]: ``position_weight`` x position MSE (m^2) + sign-symmetric
-    quaternion MSE (or the Euler bins' cross-entropy) + open BCE (+ ignore-collisions BCE, weighted as the open
-    state, with the collision head); with ``heatmap_weight`` > 0 also that times KL(goal || heatmap), the goal
-    a ``heatmap_target`` about the target position (not in the paper's configs)."""
+    """target (B, 9) [xyz m, quat xyzw, open, ignore_collisions]: ``position_weight`` x position MSE (m^2)
+    + sign-symmetric quaternion MSE (or the Euler bins' cross-entropy) + open BCE (+ ignore-collisions BCE,
+    weighted as the open state, with the collision head); with ``heatmap_weight`` > 0 also that times
+    KL(goal || heatmap), the goal a ``heatmap_target`` about the target position (not in the paper's configs)."""
     pos = position_weight * F.mse_loss(out["pos"], target[:, :3])
     q, q_gt = out["quat"], target[:, 3:7]
     if "rot_logits" in out:   # Euler bins: cross-entropy per angle, averaged over the three
