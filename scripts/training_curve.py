@@ -9,6 +9,10 @@ with the same tasks, episodes and collision mode stay on the curve. The plot sho
 training steps and against training wall time, with the validation position error beside it
 (RUN/val.jsonl). RUN/curve.json holds the figures. Wall time comes from TensorBoard's clock with pauses left out
 (``tb_wall_clock``), else from the checkpoints' ``wall_s`` (which leaves out stopped time).
+
+A staged recipe's committed exports make the same curve: ``--history checkpoints/multitask18.pt`` first
+writes every version of that file in the git history (of the same model config as the newest) into
+RUN/step_<N>.pt, N its step, then evaluates them as above (``--run runs/mt18-history --every 1``).
 """
 
 from __future__ import annotations
@@ -22,7 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
+from polarnet_ms.atomic import atomic_path
 from polarnet_ms.checkpoint import load_checkpoint
+from task_defs import select
 
 
 def checkpoints(run: Path, every: int, steps: set[int]) -> list[tuple[int, Path]]:
@@ -30,6 +36,34 @@ def checkpoints(run: Path, every: int, steps: set[int]) -> list[tuple[int, Path]
     found = sorted((int(m.group(1)), p) for p in run.glob("step_*.pt")
                    if (m := re.fullmatch(r"step_(\d+)\.pt", p.name)))
     return [(s, p) for s, p in found if (s in steps if steps else s % every == 0)]
+
+
+def from_history(path: Path, run: Path) -> list[int]:
+    """Write each committed version of checkpoint ``path`` whose model config is the newest one's into
+    ``run``/step_<N>.pt (N: its step; the newest commit of a step wins); -> the steps written or there."""
+    repo = ["git", "-C", str(path.parent)]
+    name = subprocess.run([*repo, "ls-files", "--full-name", path.name], check=True, capture_output=True,
+                          text=True).stdout.strip()
+    commits = subprocess.run([*repo, "log", "--format=%H", "--", path.name], check=True, capture_output=True,
+                             text=True).stdout.split()
+    if not name or not commits:
+        raise SystemExit(f"error: {path} has no committed versions in git; give a tracked checkpoint")
+    run.mkdir(parents=True, exist_ok=True)
+    newest, steps = None, []
+    for commit in commits:                                      # newest first
+        blob = subprocess.run([*repo, "show", f"{commit}:{name}"], check=True, capture_output=True).stdout
+        with atomic_path(run / f".{commit}.pt") as tmp:
+            tmp.write_bytes(blob)
+        version = run / f".{commit}.pt"
+        ck = load_checkpoint(version)
+        newest = newest or ck["model_config"]
+        target = run / f"step_{ck['step']}.pt"
+        if ck["model_config"] == newest and ck["step"] not in steps:
+            steps.append(ck["step"])
+            version.replace(target)
+        else:
+            version.unlink()
+    return sorted(steps)
 
 
 def tb_wall_clock(run: Path) -> dict[int, float]:
@@ -82,13 +116,20 @@ def plot(points: list[dict], val: list[dict], tasks: list[str], path: Path, titl
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
     steps = [p["step"] for p in points]
     hours = [p["wall_h"] for p in points]
+    many = len(tasks) > 6          # then thin lines without bands or names, under the mean over the tasks
     for task in tasks:
         rate = [100 * p["success"][task] for p in points]
         lo = [100 * p["ci95"][task][0] for p in points]
         hi = [100 * p["ci95"][task][1] for p in points]
         for ax, x in ((axes[0], steps), (axes[1], hours)):
-            ax.plot(x, rate, marker="o", label=task)
-            ax.fill_between(x, lo, hi, alpha=0.15)
+            ax.plot(x, rate, marker="o", label=None if many else task, lw=0.6 if many else 1.5,
+                    ms=2 if many else 6, alpha=0.45 if many else 1.0)
+            if not many:
+                ax.fill_between(x, lo, hi, alpha=0.15)
+    if len(tasks) > 1:
+        for ax, x in ((axes[0], steps), (axes[1], hours)):
+            ax.plot(x, [100 * p["mean_success"] for p in points], color="black", lw=2.5, marker="s",
+                    label=f"mean of {len(tasks)} tasks")
     for ax, label in ((axes[0], "training step"), (axes[1], "training wall time (h)")):
         ax.set_xlabel(label)
         ax.set_ylabel("success (%), 95% CI")
@@ -113,16 +154,21 @@ def plot(points: list[dict], val: list[dict], tasks: list[str], path: Path, titl
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--run", type=Path, required=True)
-    p.add_argument("--tasks", required=True, help="comma-separated tasks to evaluate")
+    p.add_argument("--tasks", required=True, help="comma-separated tasks to evaluate, or 'all'")
     p.add_argument("--episodes", type=int, default=25)
     p.add_argument("--every", type=int, default=300, help="evaluate checkpoints whose step is a multiple of this")
     p.add_argument("--steps", default="", help="comma-separated steps to evaluate instead of --every")
     p.add_argument("--collisions", choices=("check", "ignore"), default="check")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--png", type=Path, required=True)
+    p.add_argument("--history", type=Path, default=None,
+                   help="a committed checkpoint: evaluate its versions in the git history (written into --run)")
     args = p.parse_args()
+    args.tasks = ",".join(select(args.tasks))      # the evaluator's report lists the tasks by name
     tasks = args.tasks.split(",")
-    clock = tb_wall_clock(args.run)
+    if args.history is not None:
+        print(f"versions of {args.history} in git, by step: {from_history(args.history, args.run)}")
+    clock = tb_wall_clock(args.run) if (args.run / "tb").exists() else {}
     points = []
     steps = {int(s) for s in args.steps.split(",") if s}
     chosen = checkpoints(args.run, args.every, steps)
@@ -134,6 +180,7 @@ def main() -> None:
         wall = clock.get(step) or load_checkpoint(ckpt).get("wall_s", np.nan)
         per = report["per_task"]
         points.append(dict(step=step, wall_h=wall / 3600, success={t: per[t]["success_rate"] for t in tasks},
+                           mean_success=float(np.mean([per[t]["success_rate"] for t in tasks])),
                            ci95={t: per[t]["ci95"] for t in tasks},
                            failures={t: per[t]["failures_by_reason"] for t in tasks}))
         print(json.dumps(points[-1]))

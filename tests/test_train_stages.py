@@ -163,3 +163,24 @@ def test_init_into_the_local_rotation_head_copies_the_pooled_columns():
     assert got[first].shape == (192, 24 * 16 + 16)
     assert torch.equal(got[first][:, :384], src[first])
     assert torch.equal(got[first][:, 384:], fresh[first][:, 384:])
+
+
+def test_training_curve_reads_a_checkpoints_committed_versions(cache, tmp_path):
+    """scripts/training_curve.py --history: each committed stage export becomes RUN/step_<N>.pt, N its step."""
+    import subprocess
+
+    import training_curve
+
+    assert train.main(["--datasets", str(cache), *TINY, "--num-steps", "4", "--out", str(tmp_path / "run")]) == 0
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run([*git, "init", "-q"], check=True)
+    for step in (2, 4):
+        export(tmp_path / "run" / f"step_{step}.pt", repo / "stage.pt")
+        subprocess.run([*git, "add", "stage.pt"], check=True)
+        subprocess.run([*git, "commit", "-qm", f"stage to {step}"], check=True)
+    assert training_curve.from_history(repo / "stage.pt", tmp_path / "curve") == [2, 4]
+    written = sorted(p.name for p in (tmp_path / "curve").iterdir())
+    assert written == ["step_2.pt", "step_4.pt"]
+    assert torch.load(tmp_path / "curve" / "step_2.pt", weights_only=True)["step"] == 2
