@@ -89,6 +89,17 @@ def test_position_loss_weights_the_position_mse_only():
     assert float(total) == pytest.approx(sum(hundred.values()))
 
 
+def test_heatmap_error_is_that_of_the_heatmaps_mean_point():
+    """Validation's heatmap_cm: the position without offsets (the heatmap-weighted mean of the points)."""
+    from polarnet_ms.training.loss import prediction_errors
+
+    out = {"pos": torch.tensor([[0.05, 0.03, 0.1]]), "quat": torch.tensor([[0.0, 0, 0, 1]]),
+           "open_logit": torch.tensor([1.0]), "heatmap": torch.tensor([[0.5, 0.5]]),
+           "points": torch.tensor([[[0.0, 0, 0], [0.1, 0, 0]]])}
+    errs = prediction_errors(out, torch.tensor([[0.05, 0.03, 0, 0, 0, 0, 1, 1, 0]]))
+    assert float(errs["heatmap_cm"][0]) == pytest.approx(3.0) and float(errs["pos_cm"][0]) == pytest.approx(10.0)
+
+
 @pytest.mark.parametrize("flags", [["--heatmap-loss", "-1"], ["--heatmap-sigma", "0"], ["--position-loss", "-2"]])
 def test_bad_loss_weights_are_a_one_line_error(flags, capsys):
     from polarnet_ms.training.cli import parse_command
@@ -137,6 +148,30 @@ def test_overfits_training_keysteps(overfit, data):
     flags = [policy.act(ep.keysteps[k], ep.instructions[0], k)[8] for ep in eps for k in range(len(ep.keysteps) - 1)]
     assert flags == [ep.actions()[k, 8] for ep in eps for k in range(len(ep.keysteps) - 1)]
     assert (overfit.parent / "tb").is_dir()
+
+
+def test_position_errors_split_the_error_by_the_targets_distance_from_the_cloud(overfit, data, small_dataset,
+                                                                                 tmp_path):
+    """scripts/position_errors.py: the same teacher-forced errors as the policy's, split into bands."""
+    import json
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+    try:
+        import position_errors
+    finally:
+        sys.path.pop(0)
+    _, eps, _ = data
+    policy = PolarNetPolicy.from_checkpoint(str(overfit))
+    errors = [100 * np.linalg.norm(policy.act(ep.keysteps[k], ep.instructions[0], k)[:3] - ep.actions()[k, :3])
+              for ep in eps for k in range(len(ep.keysteps) - 1)]
+    assert position_errors.main(["--ckpt", str(overfit), "--episodes", "2", "--json", str(tmp_path / "p.json"),
+                                 str(small_dataset / "open_drawer")]) == 0
+    report = json.loads((tmp_path / "p.json").read_text())["tasks"]["open_drawer"]
+    assert report["keysteps"] == len(errors) and report["pos_cm"] == pytest.approx(np.median(errors), abs=0.01)
+    assert sum(b["keysteps"] for b in report["bands"]) == len(errors) and report["heatmap_cm"] > 0
+    assert position_errors.main(["--ckpt", str(tmp_path / "missing.pt"), str(small_dataset / "open_drawer")]) == 2
 
 
 def test_checkpoint_round_trip_and_action_format(overfit, data):
@@ -300,6 +335,7 @@ def test_validation_reports_every_task_and_their_pool(small_dataset, tmp_path):
         assert set(per_task) == {"open_drawer", "push_buttons"}
         assert row["keysteps"] == sum(t["keysteps"] for t in per_task.values()) > 0
         assert all(t["pos_cm_median"] > 0 and 0 <= t["open_acc"] <= 1 for t in per_task.values())
+        assert all(t["heatmap_cm_median"] > 0 for t in per_task.values())     # the heatmap's mean point
         worst = max(t["pos_cm_mean"] for t in per_task.values())
         assert min(t["pos_cm_mean"] for t in per_task.values()) <= row["pos_cm_mean"] <= worst
     acc = EventAccumulator(str(out / "tb"))

@@ -53,9 +53,12 @@ def action_errors(pos: torch.Tensor, quat: torch.Tensor, opened: torch.Tensor, t
 
 
 def prediction_errors(out: dict, target: torch.Tensor) -> dict[str, torch.Tensor]:
-    """:func:`action_errors` of the network's output (open, ignore collisions = positive logit)."""
+    """:func:`action_errors` of the network's output (open, ignore collisions = positive logit), and
+    ``heatmap_cm``: the error (cm) of the heatmap's mean point, the position without the per-point offsets."""
     ignore = out["collision_logit"] > 0 if "collision_logit" in out else None
-    return action_errors(out["pos"], out["quat"], out["open_logit"] > 0, target, ignore)
+    errors = action_errors(out["pos"], out["quat"], out["open_logit"] > 0, target, ignore)
+    centroid = (out["heatmap"].float().unsqueeze(-1) * out["points"].float()).sum(1)     # (B, 3) m
+    return {**errors, "heatmap_cm": (centroid - target[:, :3]).norm(dim=-1) * 100}
 
 
 def error_summary(errs: dict[str, torch.Tensor]) -> dict[str, float]:
@@ -65,4 +68,6 @@ def error_summary(errs: dict[str, torch.Tensor]) -> dict[str, float]:
                "open_acc": float(errs["open_acc"].mean()), "keysteps": int(len(errs["pos_cm"]))}
     if "collision_acc" in errs:
         summary["collision_acc"] = float(errs["collision_acc"].mean())
+    if "heatmap_cm" in errs:
+        summary["heatmap_cm_median"] = float(errs["heatmap_cm"].median())
     return summary
