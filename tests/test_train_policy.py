@@ -174,6 +174,34 @@ def test_position_errors_split_the_error_by_the_targets_distance_from_the_cloud(
     assert position_errors.main(["--ckpt", str(tmp_path / "missing.pt"), str(small_dataset / "open_drawer")]) == 2
 
 
+def test_loss_gradients_measures_each_term_on_the_trunk_and_the_heads(data):
+    """scripts/loss_gradients.py: one gradient per term; the heads' own weights add to the trunk's."""
+    import sys
+    from pathlib import Path
+
+    from polarnet_ms.data.cache import load_episode
+    from polarnet_ms.model import build_polarnet
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+    try:
+        import loss_gradients
+    finally:
+        sys.path.pop(0)
+    _, _, cache = data
+    ds = WindowDataset([(cache, 0), (cache, 1)], {s: torch.randn(4, 384) for i in (0, 1) for s in
+                       load_episode(cache, i)["info"]["instructions"]}, 512, 3)
+    torch.manual_seed(0)
+    model = build_polarnet(width=8, num_layers=1).train()
+    batch = Collate(model.cfg)([ds[(0, 7)], ds[(1, 8)]])
+    grads = loss_gradients.term_gradients(model, batch, TrainConfig(heatmap_loss=1.0, position_loss=100.0), seed=3)
+    assert {"pos", "rot", "open", "heatmap"} <= set(grads)
+    assert all(0 < g["trunk"] < g["grad"] and g["loss"] > 0 for g in grads.values()), grads
+    torch.manual_seed(3)                                     # the same dropout masks (the fusion's)
+    with torch.no_grad():
+        pos = forward(model, batch, "cpu")["pos"]
+    assert grads["pos"]["loss"] == pytest.approx(float(((pos - batch["target"][:, :3]) ** 2).mean()), rel=1e-4)
+
+
 def test_checkpoint_round_trip_and_action_format(overfit, data):
     _, eps, _ = data
     a = PolarNetPolicy.from_checkpoint(str(overfit))

@@ -15,12 +15,13 @@ def heatmap_target(points: torch.Tensor, goal: torch.Tensor, sigma: float) -> to
     return F.log_softmax(-d2 / (2 * sigma * sigma), dim=-1)
 
 
-def polarnet_loss(out: dict, target: torch.Tensor, heatmap_weight: float = 0.0,
-                  heatmap_sigma: float = 0.02, position_weight: float = 1.0) -> tuple[torch.Tensor, dict]:
-    """target (B, 9) [xyz m, quat xyzw, open, ignore_collisions]: ``position_weight`` x position MSE (m^2)
-    + sign-symmetric quaternion MSE (or the Euler bins' cross-entropy) + open BCE (+ ignore-collisions BCE,
-    weighted as the open state, with the collision head); with ``heatmap_weight`` > 0 also that times
-    KL(goal || heatmap), the goal a ``heatmap_target`` about the target position (not in the paper's configs)."""
+def loss_terms(out: dict, target: torch.Tensor, heatmap_weight: float = 0.0, heatmap_sigma: float = 0.02,
+               position_weight: float = 1.0) -> dict[str, torch.Tensor]:
+    """target (B, 9) [xyz m, quat xyzw, open, ignore_collisions] -> the loss's terms, weighted: ``pos``
+    (``position_weight`` x position MSE, m^2), ``rot`` (sign-symmetric quaternion MSE, or the Euler bins'
+    cross-entropy), ``open`` (BCE), ``collision`` (BCE, with the collision head: weighted as the open state)
+    and, with ``heatmap_weight`` > 0, ``heatmap``: that times KL(goal || heatmap), the goal a
+    ``heatmap_target`` about the target position (not in the paper's configs)."""
     pos = position_weight * F.mse_loss(out["pos"], target[:, :3])
     q, q_gt = out["quat"], target[:, 3:7]
     if "rot_logits" in out:   # Euler bins: cross-entropy per angle, averaged over the three
@@ -35,6 +36,13 @@ def polarnet_loss(out: dict, target: torch.Tensor, heatmap_weight: float = 0.0,
         terms["heatmap"] = heatmap_weight * F.kl_div(out["heatmap_log"], goal, log_target=True, reduction="batchmean")
     if "collision_logit" in out:
         terms["collision"] = F.binary_cross_entropy_with_logits(out["collision_logit"], target[:, 8])
+    return terms
+
+
+def polarnet_loss(out: dict, target: torch.Tensor, heatmap_weight: float = 0.0,
+                  heatmap_sigma: float = 0.02, position_weight: float = 1.0) -> tuple[torch.Tensor, dict]:
+    """The sum of :func:`loss_terms` and each term's value."""
+    terms = loss_terms(out, target, heatmap_weight, heatmap_sigma, position_weight)
     return sum(terms.values()), {k: v.item() for k, v in terms.items()}
 
 
