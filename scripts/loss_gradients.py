@@ -45,7 +45,7 @@ def term_gradients(model, batch, cfg, seed: int = 0) -> dict[str, dict[str, floa
         terms = loss_terms(output, batch["target"], cfg.heatmap_loss, cfg.heatmap_sigma, 1.0)
         name = list(terms)[len(out)]
         grads = torch.autograd.grad(terms[name], [p for _, p in named], allow_unused=True)
-        out[name] = dict(loss=float(terms[name]), grad=norm(grads, everything), trunk=norm(grads, trunk))
+        out[name] = dict(loss=terms[name].item(), grad=norm(grads, everything), trunk=norm(grads, trunk))
         if len(out) == len(terms):
             return out
 

@@ -248,12 +248,16 @@ def test_resume_takes_the_schedule_and_data_from_the_checkpoint(data, tmp_path, 
     schedule = TrainConfig(num_steps=4, warmup_steps=1)
     assert ck["optimizer"]["param_groups"][0]["lr"] == pytest.approx(5e-4 * lr_factor(2, schedule))
     capsys.readouterr()
-    for flags, said in ((["--num-steps", "100000"], "--num-steps 100000 (the run: 4) contradicts it"),
+    for flags, said in ((["--warmup-steps", "3"], "--warmup-steps 3 (the run: 1) contradicts it"),
                         (["--preset", "cpu2h"], "--preset cpu2h (the run: '') contradicts it"),
                         (["--datasets", str(tmp_path)], "--datasets"), (["--lr", "1e-3"], "--lr 0.001")):
         assert train.main(["--out", str(out), "--resume", *flags]) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith("error: --resume continues the run") and said in err and "\n" not in err, err
+    # --num-steps may change (a longer schedule), but not to an end the run has reached
+    assert train.main(["--out", str(out), "--resume", "--num-steps", "2"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: --resume --num-steps 2") and "at step 2 already" in err and "\n" not in err, err
     assert torch.load(out / "last.pt", weights_only=True)["step"] == 2
     again = ["--datasets", str(cache), *TINY, "--num-steps", "4", "--warmup-steps", "1", "--num-workers", "0"]
     flags, given = train.parse_command(["--out", str(out), "--resume", *again])
