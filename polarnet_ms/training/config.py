@@ -26,7 +26,7 @@ PRESETS = {"cpu2h": dict(num_steps=1800, warmup_steps=100, save_every=100, log_e
            # the head reads the rotation locally, in 5-degree Euler bins (RESULTS.md: turn_tap learns its
            # rotation in 400 steps with it, not with the paper's pooled quaternion), and the heatmap loss
            # supervises where the position heatmap looks (turn_tap: 36 % -> 68 % with it); the position MSE
-           # x 100 (from step 1,300 of the shipped run): at 1 its gradient was ~1/70 of the heatmap's and the
+           # x 100 (from step 1,300 of the shipped run): at 1 its trunk gradient was ~1/50 of the heatmap KL.s and the
            # rotation's, so the offsets from the heatmap's points went unlearnt (RESULTS.md)
            "mt18": dict(num_steps=3300, warmup_steps=100, save_every=100, log_every=10, val_every=300,
                         rotation_local=True, rotation_bins=72, heatmap_loss=1.0, position_loss=100.0,
