@@ -28,7 +28,7 @@ import numpy as np
 
 from polarnet_ms.atomic import atomic_path
 from polarnet_ms.checkpoint import load_checkpoint
-from task_defs import select
+from task_defs import UnknownTaskError, select
 
 
 def checkpoints(run: Path, every: int, steps: set[int]) -> list[tuple[int, Path]]:
@@ -40,7 +40,7 @@ def checkpoints(run: Path, every: int, steps: set[int]) -> list[tuple[int, Path]
 
 def from_history(path: Path, run: Path) -> list[int]:
     """Write each committed version of checkpoint ``path`` whose model config is the newest one's into
-    ``run``/step_<N>.pt (N: its step; the newest commit of a step wins); -> the steps written or there."""
+    ``run``/step_<N>.pt (N: its step; the newest commit of a step wins); -> the steps written."""
     repo = ["git", "-C", str(path.parent)]
     name = subprocess.run([*repo, "ls-files", "--full-name", path.name], check=True, capture_output=True,
                           text=True).stdout.strip()
@@ -164,7 +164,10 @@ def main() -> None:
     p.add_argument("--history", type=Path, default=None,
                    help="a committed checkpoint: evaluate its versions in the git history (written into --run)")
     args = p.parse_args()
-    args.tasks = ",".join(select(args.tasks))      # the evaluator's report lists the tasks by name
+    try:
+        args.tasks = ",".join(select(args.tasks))  # the evaluator's report lists the tasks by name
+    except UnknownTaskError as exc:
+        raise SystemExit(f"error: {exc}") from None
     tasks = args.tasks.split(",")
     if args.history is not None:
         print(f"versions of {args.history} in git, by step: {from_history(args.history, args.run)}")
